@@ -1,0 +1,48 @@
+# The default offline recipe: classical components, no learned weights.
+# SIFT (RootSIFT) local features, mutual nearest neighbours with a ratio test, DenseVLAD
+# retrieval with a codebook fitted on the mapping images, pycolmap LO-RANSAC PnP with
+# non-linear refinement. See docs/recipes.md for every key.
+name: default
+description: Offline RLOCS baseline (SIFT + MNN + DenseVLAD + LO-RANSAC PnP), no OC.
+
+local_feature:
+  plugin: sift
+  params:
+    max_keypoints: 8192
+    root_sift: true
+
+matcher:
+  plugin: mnn
+  params:
+    ratio_threshold: 0.8
+    mutual: true
+
+global_descriptor:
+  plugin: densevlad
+  params:
+    clusters: 64
+
+pose_solver:
+  plugin: pycolmap_lo_ransac
+  params:
+    max_error_px: 8.0
+
+mapping:
+  pairs:
+    method: retrieval
+    top_k: 5
+  max_epipolar_error_px: 4.0
+  max_reprojection_error_px: 4.0
+  min_triangulation_angle_deg: 1.5
+  bundle_adjustment: false
+
+localization:
+  retrieval_top_k: 3
+  min_inliers: 12
+  match_triangulated_only: true
+
+evaluation:
+  thresholds: [[0.25, 2.0], [0.5, 5.0], [5.0, 10.0]]
+
+execution:
+  workers: 1

@@ -1,0 +1,152 @@
+"""The ``rlocs`` command line: plugins, recipe check, map, localize, evaluate, run, demo."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from rlocs_core import __version__
+from rlocs_core.errors import RlocsError
+from rlocs_core.workflows import (
+    DEFAULT_RECIPE,
+    command_demo,
+    command_evaluate,
+    command_localize,
+    command_map,
+    command_plugins,
+    command_recipe_check,
+    command_run,
+)
+
+
+def _add_recipe_arguments(parser: argparse.ArgumentParser, recipe_default: Path | None = None):
+    if recipe_default is None:
+        parser.add_argument("recipe", type=Path, help="the recipe YAML file")
+    else:
+        parser.add_argument("--recipe", type=Path, default=recipe_default,
+                            help=f"the recipe YAML file (default: {recipe_default})")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="KEY=VALUE",
+                        help="override a recipe value, e.g. --set localization.retrieval_top_k=5")
+
+
+def _add_cache_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--cache", type=Path, default=None,
+                        help="feature cache directory (default: $RLOCS_CACHE or ~/.cache/rlocs)")
+    parser.add_argument("--no-cache", action="store_true", help="do not read or write the cache")
+
+
+def _add_thresholds_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--thresholds", default=None, metavar="M,DEG[;M,DEG...]",
+        help="evaluation thresholds, e.g. '0.25,2;0.5,5;5,10' (default: the recipe's)",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rlocs",
+        description="Visual re-localization: build a map from posed images, localize new "
+                    "photos against it, evaluate against ground truth.",
+    )
+    parser.add_argument("--version", action="version", version=f"rlocs {__version__}")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    plugins = commands.add_parser("plugins", help="list installed plugins",
+                                  description="List every plugin found through entry points.")
+    plugins.add_argument("--verbose", action="store_true", help="show each plugin's parameters")
+    plugins.set_defaults(handler=command_plugins)
+
+    recipe = commands.add_parser("recipe", help="recipe tools")
+    recipe_commands = recipe.add_subparsers(dest="recipe_command", required=True)
+    check = recipe_commands.add_parser(
+        "check", help="validate a recipe and print it resolved",
+        description="Validate a recipe against its plugins and print it with defaults filled "
+                    "in, extends: merged and plugin versions.",
+    )
+    _add_recipe_arguments(check)
+    check.set_defaults(handler=command_recipe_check)
+
+    mapping = commands.add_parser(
+        "map", help="build a map from a mapping session with known poses",
+        description="Extract features, pick pairs, match, verify with the known poses, "
+                    "triangulate, and write the map directory.",
+    )
+    _add_recipe_arguments(mapping)
+    mapping.add_argument("--mapping", type=Path, required=True, help="kapture mapping session")
+    mapping.add_argument("--out", type=Path, required=True, help="map directory to write")
+    _add_cache_arguments(mapping)
+    mapping.set_defaults(handler=command_map)
+
+    localize = commands.add_parser(
+        "localize", help="localize a query session against a map",
+        description="Write trajectories.txt (kapture), results_ltvl.txt, queries.json (one "
+                    "record per query) and localization.json to --out.",
+    )
+    _add_recipe_arguments(localize)
+    localize.add_argument("--map", type=Path, required=True, help="map directory")
+    localize.add_argument("--query", type=Path, required=True, help="kapture query session")
+    localize.add_argument("--out", type=Path, required=True, help="results directory to write")
+    localize.set_defaults(handler=command_localize)
+
+    evaluate = commands.add_parser(
+        "evaluate", help="compare estimated poses with ground truth",
+        description="Position and rotation errors per query, recall at thresholds, medians.",
+    )
+    evaluate.add_argument("results", type=Path,
+                          help="a `rlocs localize` output directory or a kapture trajectories file")
+    evaluate.add_argument("--ground-truth", type=Path, required=True,
+                          help="kapture trajectories file with the true query poses")
+    evaluate.add_argument("--query", type=Path, default=None,
+                          help="the query session, to name queries in the report")
+    evaluate.add_argument("--out", type=Path, default=None,
+                          help="directory for evaluation.json and evaluation.csv")
+    _add_thresholds_argument(evaluate)
+    evaluate.set_defaults(handler=command_evaluate)
+
+    run = commands.add_parser(
+        "run", help="map + localize + evaluate in one go",
+        description="Writes OUT/map, OUT/localization, OUT/evaluation.json and "
+                    "OUT/evaluation.csv; OUT appears only when complete.",
+    )
+    _add_recipe_arguments(run)
+    run.add_argument("--mapping", type=Path, required=True, help="kapture mapping session")
+    run.add_argument("--query", type=Path, required=True, help="kapture query session")
+    run.add_argument("--ground-truth", type=Path, required=True,
+                     help="kapture trajectories file with the true query poses")
+    run.add_argument("--out", type=Path, required=True, help="output directory")
+    _add_cache_arguments(run)
+    _add_thresholds_argument(run)
+    run.set_defaults(handler=command_run)
+
+    demo = commands.add_parser(
+        "demo", help="generate a synthetic street and localize day and night queries",
+        description="Render the default synthetic scene, build its map and print the "
+                    "threshold table for day and night queries.",
+    )
+    _add_recipe_arguments(demo, recipe_default=DEFAULT_RECIPE)
+    demo.add_argument("--out", type=Path, default=Path("demo_out"), help="output directory")
+    demo.add_argument("--seed", type=int, default=0, help="seed of the synthetic scene")
+    _add_cache_arguments(demo)
+    demo.set_defaults(handler=command_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args: Any = build_parser().parse_args(argv)
+    try:
+        args.handler(args)
+    except RlocsError as error:
+        print(f"rlocs: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("rlocs: interrupted; no partial output was left", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

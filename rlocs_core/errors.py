@@ -1,0 +1,17 @@
+"""Errors a user can fix. The CLI prints their message alone and exits non-zero."""
+
+
+class RlocsError(Exception):
+    """Base class: the message names the file or field at fault and the fix."""
+
+
+class RecipeError(RlocsError):
+    """A recipe file is missing, malformed, or holds an unknown key or a bad value."""
+
+
+class PluginError(RlocsError):
+    """A plugin is unknown, registered twice, or was given bad parameters."""
+
+
+class InputError(RlocsError):
+    """An input dataset, image or map is missing, unreadable or inconsistent."""

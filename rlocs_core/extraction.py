@@ -1,0 +1,26 @@
+"""Local feature extraction over many images, through the cache and the executor."""
+
+from __future__ import annotations
+
+from rlocs_core.cache import FeatureCache
+from rlocs_core.executor import Executor
+from rlocs_core.features import Features
+from rlocs_core.images import read_image
+from rlocs_core.interfaces import LocalFeature
+from rlocs_core.sessions import SessionImage
+
+
+def extract_features(
+    images: list[SessionImage], extractor: LocalFeature, cache: FeatureCache,
+    executor: Executor, description: str = "local features",
+) -> dict[str, Features]:
+    def one(image: SessionImage) -> Features:
+        cached = cache.load(image.path)
+        if cached is not None:
+            return cached
+        features = extractor.extract(read_image(image.path))
+        cache.store(image.path, features)
+        return features
+
+    return dict(zip((i.name for i in images), executor.map(one, images, description),
+                    strict=True))

@@ -1,0 +1,142 @@
+"""Cameras and rigid poses, in the conventions of DESIGN.md.
+
+Poses are world-to-camera (``cam_from_world``: x_cam = R x_world + t), quaternions are
+(w, x, y, z), units are metres. Pixel coordinates follow COLMAP: the centre of the top-left
+pixel is (0.5, 0.5).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pycolmap
+from scipy.spatial.transform import Rotation
+
+from rlocs_core.errors import InputError
+
+# Number of parameters after (width, height) for the camera models rlocs understands.
+# Names and parameter orders are those of COLMAP, which kapture shares.
+CAMERA_MODEL_NUM_PARAMS = {
+    "SIMPLE_PINHOLE": 3,
+    "PINHOLE": 4,
+    "SIMPLE_RADIAL": 4,
+    "RADIAL": 5,
+    "OPENCV": 8,
+}
+
+
+@dataclass(frozen=True)
+class Camera:
+    """An intrinsic camera model: COLMAP model name, image size and parameters."""
+
+    model: str
+    width: int
+    height: int
+    params: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        expected = CAMERA_MODEL_NUM_PARAMS.get(self.model)
+        if expected is None:
+            raise InputError(
+                f"camera model {self.model!r} is not supported; "
+                f"use one of {', '.join(CAMERA_MODEL_NUM_PARAMS)}"
+            )
+        if len(self.params) != expected:
+            raise InputError(
+                f"camera model {self.model} takes {expected} parameters, got {len(self.params)}"
+            )
+
+    def to_pycolmap(self) -> pycolmap.Camera:
+        return pycolmap.Camera(
+            model=self.model, width=self.width, height=self.height, params=list(self.params)
+        )
+
+    def calibration_matrix(self) -> np.ndarray:
+        """The 3x3 pinhole matrix K (COLMAP pixel convention)."""
+        p = self.params
+        if self.model in ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL"):
+            fx = fy = p[0]
+            cx, cy = p[1], p[2]
+        else:
+            fx, fy, cx, cy = p[0], p[1], p[2], p[3]
+        return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+    def distortion(self) -> np.ndarray:
+        """OpenCV distortion coefficients (k1, k2, p1, p2) of this model."""
+        p = self.params
+        if self.model == "SIMPLE_RADIAL":
+            coefficients = (p[3], 0.0, 0.0, 0.0)
+        elif self.model == "RADIAL":
+            coefficients = (p[3], p[4], 0.0, 0.0)
+        elif self.model == "OPENCV":
+            coefficients = tuple(p[4:8])
+        else:
+            coefficients = (0.0, 0.0, 0.0, 0.0)
+        return np.asarray(coefficients, dtype=np.float64)
+
+    def project(self, points_cam: np.ndarray) -> np.ndarray:
+        """Project (N,3) points in the camera frame to (N,2) pixels, with distortion."""
+        return self.to_pycolmap().img_from_cam(np.asarray(points_cam, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A rigid transform ``cam_from_world``: x_cam = rotation @ x_world + translation."""
+
+    rotation: np.ndarray
+    translation: np.ndarray
+
+    @classmethod
+    def from_quaternion(cls, qvec_wxyz: np.ndarray, translation: np.ndarray) -> Pose:
+        w, x, y, z = np.asarray(qvec_wxyz, dtype=np.float64)
+        rotation = Rotation.from_quat([x, y, z, w]).as_matrix()
+        return cls(rotation, np.asarray(translation, dtype=np.float64).reshape(3))
+
+    @classmethod
+    def from_pycolmap(cls, rigid: pycolmap.Rigid3d) -> Pose:
+        matrix = np.asarray(rigid.matrix())
+        return cls(matrix[:, :3].copy(), matrix[:, 3].copy())
+
+    @classmethod
+    def identity(cls) -> Pose:
+        return cls(np.eye(3), np.zeros(3))
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        """(w, x, y, z), with w >= 0."""
+        x, y, z, w = Rotation.from_matrix(self.rotation).as_quat()
+        q = np.array([w, x, y, z])
+        return -q if w < 0 else q
+
+    @property
+    def center(self) -> np.ndarray:
+        """The camera centre in world coordinates."""
+        return -self.rotation.T @ self.translation
+
+    def transform(self, points_world: np.ndarray) -> np.ndarray:
+        """Map (N,3) world points into this camera's frame."""
+        return np.asarray(points_world) @ self.rotation.T + self.translation
+
+    def inverse(self) -> Pose:
+        return Pose(self.rotation.T, -self.rotation.T @ self.translation)
+
+    def compose(self, other: Pose) -> Pose:
+        """self ∘ other: apply ``other`` first, then ``self``."""
+        rotation = self.rotation @ other.rotation
+        return Pose(rotation, self.rotation @ other.translation + self.translation)
+
+    def to_pycolmap(self) -> pycolmap.Rigid3d:
+        return pycolmap.Rigid3d(pycolmap.Rotation3d(self.rotation), self.translation)
+
+
+def position_error(estimate: Pose, truth: Pose) -> float:
+    """Distance between the two camera centres, in metres."""
+    return float(np.linalg.norm(estimate.center - truth.center))
+
+
+def rotation_error_deg(estimate: Pose, truth: Pose) -> float:
+    """Angle of R_est · R_gtᵀ, in degrees."""
+    relative = estimate.rotation @ truth.rotation.T
+    cos_angle = np.clip((np.trace(relative) - 1.0) / 2.0, -1.0, 1.0)
+    return float(np.degrees(np.arccos(cos_angle)))

@@ -1,0 +1,33 @@
+"""Reading images from disk, with one clear error for each way it can go wrong."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from rlocs_core.errors import InputError
+
+
+def read_image(path: Path) -> np.ndarray:
+    """RGB uint8 (H, W, 3). Missing, unreadable and truncated files raise ``InputError``."""
+    if not path.is_file():
+        raise InputError(f"image {path} does not exist; check the session's records_camera.txt")
+    data = np.fromfile(path, dtype=np.uint8)
+    if not _looks_complete(data):
+        raise InputError(f"image {path} is truncated (its end marker is missing); re-copy the file")
+    image = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    if image is None:
+        raise InputError(f"image {path} cannot be decoded as an image; replace the file")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def _looks_complete(data: np.ndarray) -> bool:
+    """OpenCV decodes a cut JPEG or PNG with grey filler and no error; check the end markers."""
+    head = data[:8].tobytes()
+    if head.startswith(b"\xff\xd8"):  # JPEG: ends with EOI, possibly followed by padding
+        return b"\xff\xd9" in data[-1024:].tobytes()
+    if head.startswith(b"\x89PNG"):
+        return b"IEND" in data[-16:].tobytes()
+    return True

@@ -1,0 +1,132 @@
+"""The plugin kinds of DESIGN.md. A plugin subclasses one of these and sets ``name``.
+
+Each plugin declares a pydantic ``Params`` model; the registry validates a recipe's
+``params`` against it and passes the instance to the constructor.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from rlocs_core.features import Features, Matches, PoseEstimate
+from rlocs_core.geometry import Camera, Pose
+
+
+class NoParams(BaseModel):
+    """The parameter model of a plugin that takes none."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class Plugin(ABC):
+    """Common base: a kind, a name unique within the kind, and validated parameters."""
+
+    kind: ClassVar[str]
+    name: ClassVar[str]
+    Params: ClassVar[type[BaseModel]] = NoParams
+
+    def __init__(self, params: BaseModel | None = None) -> None:
+        self.params = params if params is not None else self.Params()
+
+    @classmethod
+    def describe_params(cls) -> dict[str, Any]:
+        """JSON schema of the parameters, shown by ``rlocs plugins --verbose``."""
+        return cls.Params.model_json_schema()
+
+
+class LocalFeature(Plugin):
+    """Detects keypoints and describes them."""
+
+    kind = "local_feature"
+
+    @abstractmethod
+    def extract(self, image: np.ndarray) -> Features:
+        """Features of an RGB uint8 (H, W, 3) image, keypoints in COLMAP pixel convention."""
+
+
+class Matcher(Plugin):
+    """Matches two sets of local features."""
+
+    kind = "matcher"
+
+    @abstractmethod
+    def match(self, a: Features, b: Features) -> Matches:
+        """Index pairs (i in a, j in b) with a score each (higher is better)."""
+
+
+class GlobalDescriptor(Plugin):
+    """One vector per image, for retrieval. May hold state fitted on the mapping images."""
+
+    kind = "global_descriptor"
+    requires_fit: ClassVar[bool] = False
+
+    def fit(self, images: Iterable[np.ndarray]) -> None:
+        """Learn state (codebooks, whitening) from mapping images. Stateless plugins skip it."""
+
+    def state(self) -> dict[str, np.ndarray]:
+        """Fitted state as arrays, saved with the map."""
+        return {}
+
+    def load_state(self, state: dict[str, np.ndarray]) -> None:
+        """Restore what ``state`` returned."""
+
+    @abstractmethod
+    def describe(self, image: np.ndarray) -> np.ndarray:
+        """(D,) float32, L2-normalised, for an RGB uint8 image."""
+
+
+class Segmenter(Plugin):
+    """Per-pixel semantic labels."""
+
+    kind = "segmenter"
+    label_space: ClassVar[str] = "cityscapes_train_ids"
+
+    @abstractmethod
+    def segment(self, image: np.ndarray) -> np.ndarray:
+        """(H, W) integer labels in ``label_space`` for an RGB uint8 (H, W, 3) image."""
+
+
+class PoseSolver(Plugin):
+    """Absolute pose from 2D-3D correspondences."""
+
+    kind = "pose_solver"
+
+    @abstractmethod
+    def solve(
+        self, points2d: np.ndarray, points3d: np.ndarray, camera: Camera
+    ) -> PoseEstimate | None:
+        """Pose from (N,2) pixels (COLMAP convention) and (N,3) world points; None on failure."""
+
+
+@dataclass
+class FilterContext:
+    """What an observation filter may look at for one query."""
+
+    camera: Camera
+    cam_from_world: Pose
+    points3d: np.ndarray
+    point_attributes: dict[str, np.ndarray] = field(default_factory=dict)
+    keypoints: np.ndarray | None = None
+    query_labels: np.ndarray | None = None
+
+
+class ObservationFilter(Plugin):
+    """Keeps the candidate 2D-3D matches or map points that satisfy a constraint."""
+
+    kind = "observation_filter"
+
+    @abstractmethod
+    def select(self, context: FilterContext) -> np.ndarray:
+        """Boolean mask over ``context.points3d``."""
+
+
+PLUGIN_KINDS: dict[str, type[Plugin]] = {
+    base.kind: base
+    for base in (LocalFeature, Matcher, GlobalDescriptor, Segmenter, PoseSolver, ObservationFilter)
+}

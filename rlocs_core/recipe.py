@@ -1,0 +1,194 @@
+"""YAML recipes: which plugin does each stage, with what parameters.
+
+A recipe may start with ``extends: other.yaml`` (relative to its own file); its keys are
+then merged over the parent's, mappings key by key, everything else replaced. A component
+whose ``plugin`` changes takes only the params the child gives.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, ValidationError
+
+from rlocs_core import __version__
+from rlocs_core.errors import PluginError, RecipeError
+from rlocs_core.registry import Registry, default_registry
+from rlocs_core.validation import format_validation_error
+
+PAPER_THRESHOLDS: list[tuple[float, float]] = [(0.25, 2.0), (0.5, 5.0), (5.0, 10.0)]
+
+# Stage name in a recipe -> plugin kind. The order is the order of the pipeline.
+COMPONENT_KINDS = {
+    "local_feature": "local_feature",
+    "matcher": "matcher",
+    "global_descriptor": "global_descriptor",
+    "pose_solver": "pose_solver",
+}
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Component(_Strict):
+    """One stage: the plugin's name and its parameters (validated by the plugin)."""
+
+    plugin: str
+    params: dict[str, Any] = Field(default_factory=dict)
+
+
+class PairSelection(_Strict):
+    """How mapping image pairs are chosen for matching and triangulation."""
+
+    method: Literal["retrieval", "pose_proximity"] = "retrieval"
+    top_k: PositiveInt = 5
+
+
+class MappingSettings(_Strict):
+    pairs: PairSelection = Field(default_factory=PairSelection)
+    max_epipolar_error_px: PositiveFloat = 4.0
+    max_reprojection_error_px: PositiveFloat = 4.0
+    min_triangulation_angle_deg: float = Field(1.5, ge=0.0, le=90.0)
+    bundle_adjustment: bool = False
+
+
+class LocalizationSettings(_Strict):
+    retrieval_top_k: PositiveInt = 3
+    min_inliers: PositiveInt = 12
+    match_triangulated_only: bool = True
+
+
+class EvaluationSettings(_Strict):
+    thresholds: list[tuple[PositiveFloat, PositiveFloat]] = Field(
+        default_factory=lambda: list(PAPER_THRESHOLDS), min_length=1
+    )
+
+
+class ExecutionSettings(_Strict):
+    workers: PositiveInt = 1
+
+
+class Recipe(_Strict):
+    """A whole pipeline. Components are validated against their plugins on load."""
+
+    name: str
+    description: str = ""
+    local_feature: Component
+    matcher: Component
+    global_descriptor: Component
+    pose_solver: Component
+    mapping: MappingSettings = Field(default_factory=MappingSettings)
+    localization: LocalizationSettings = Field(default_factory=LocalizationSettings)
+    evaluation: EvaluationSettings = Field(default_factory=EvaluationSettings)
+    execution: ExecutionSettings = Field(default_factory=ExecutionSettings)
+
+    def components(self) -> dict[str, Component]:
+        return {stage: getattr(self, stage) for stage in COMPONENT_KINDS}
+
+
+def load_recipe(
+    path: Path | str, overrides: list[str] | tuple[str, ...] = (), registry: Registry | None = None
+) -> Recipe:
+    """Read, merge, validate a recipe; component params come back with defaults filled in.
+
+    ``overrides`` are ``dotted.key=yaml_value`` strings applied last (the CLI's ``--set``).
+    """
+    path = Path(path)
+    raw = _read_with_parents(path, chain=())
+    for override in overrides:
+        _apply_override(raw, override)
+    try:
+        recipe = Recipe.model_validate(raw)
+    except ValidationError as error:
+        raise RecipeError(format_validation_error(error, str(path), Recipe)) from None
+    registry = registry or default_registry()
+    for stage, component in recipe.components().items():
+        kind = COMPONENT_KINDS[stage]
+        try:
+            registry.get(kind, component.plugin)
+        except PluginError as error:
+            raise RecipeError(f"{path}: {stage}.plugin: {error}") from None
+        try:
+            params = registry.validate_params(
+                kind, component.plugin, component.params, f"{path}: {stage}.params"
+            )
+        except PluginError as error:
+            raise RecipeError(str(error)) from None
+        component.params = params.model_dump(mode="json")
+    return recipe
+
+
+def build_component(recipe: Recipe, stage: str, registry: Registry | None = None) -> Any:
+    """Instantiate the plugin of one stage."""
+    component = recipe.components()[stage]
+    return (registry or default_registry()).create(
+        COMPONENT_KINDS[stage], component.plugin, component.params, f"{stage}.params"
+    )
+
+
+def recipe_snapshot(recipe: Recipe, registry: Registry | None = None) -> dict[str, Any]:
+    """The resolved recipe plus the package and version of every plugin and of rlocs."""
+    registry = registry or default_registry()
+    snapshot = recipe.model_dump(mode="json")
+    snapshot["versions"] = {"rlocs": __version__}
+    for stage, component in recipe.components().items():
+        info = registry.get(COMPONENT_KINDS[stage], component.plugin)
+        snapshot["versions"][stage] = {"package": info.package, "version": info.version}
+    return snapshot
+
+
+def snapshot_to_yaml(snapshot: dict[str, Any]) -> str:
+    return yaml.safe_dump(snapshot, sort_keys=False)
+
+
+def _read_with_parents(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
+    resolved = path.resolve()
+    if resolved in chain:
+        cycle = " -> ".join(str(p) for p in (*chain, resolved))
+        raise RecipeError(f"{path}: extends: recipes extend each other in a cycle: {cycle}")
+    if not path.is_file():
+        raise RecipeError(f"recipe file {path} does not exist; give the path of a .yaml recipe")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as error:
+        raise RecipeError(f"{path}: not valid YAML: {error}") from None
+    if not isinstance(data, dict):
+        raise RecipeError(f"{path}: a recipe must be a mapping of keys, got {type(data).__name__}")
+    parent_name = data.pop("extends", None)
+    if parent_name is None:
+        return data
+    if not isinstance(parent_name, str):
+        raise RecipeError(f"{path}: extends: must be the path of another recipe")
+    parent = _read_with_parents(path.parent / parent_name, (*chain, resolved))
+    return _merge(parent, data)
+
+
+def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for key, value in override.items():
+        old = merged.get(key)
+        if isinstance(old, dict) and isinstance(value, dict):
+            if "plugin" in value and value["plugin"] != old.get("plugin"):
+                merged[key] = value
+            else:
+                merged[key] = _merge(old, value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def _apply_override(raw: dict[str, Any], override: str) -> None:
+    key, sep, value = override.partition("=")
+    if not sep or not key:
+        raise RecipeError(f"--set {override!r}: write it as dotted.key=value")
+    *parents, leaf = key.split(".")
+    target = raw
+    for part in parents:
+        target = target.setdefault(part, {})
+        if not isinstance(target, dict):
+            raise RecipeError(f"--set {override!r}: {part} is not a mapping")
+    update = {leaf: yaml.safe_load(value)}
+    target.update(_merge(target, update))

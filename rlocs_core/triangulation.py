@@ -1,0 +1,135 @@
+"""Triangulation of verified matches with the known mapping poses, through pycolmap."""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pycolmap
+
+from rlocs_core.features import Features, Matches
+from rlocs_core.geometry import Camera, Pose
+
+
+@dataclass(frozen=True)
+class TriangulationInput:
+    """The mapping images (in order), their keypoints, and verified matches between pairs."""
+
+    names: list[str]
+    cameras: list[Camera]
+    poses: list[Pose]
+    features: dict[str, Features]
+    verified: dict[tuple[str, str], Matches]
+    image_dir: Path
+
+
+@dataclass(frozen=True)
+class TriangulatedPoints:
+    """3D points with colour, mean reprojection error and, per image, keypoint -> point."""
+
+    points3d: np.ndarray
+    colors: np.ndarray
+    errors: np.ndarray
+    point_ids: dict[str, np.ndarray]
+
+
+def triangulate(
+    data: TriangulationInput,
+    max_reprojection_error_px: float,
+    min_triangulation_angle_deg: float,
+    bundle_adjustment: bool,
+) -> TriangulatedPoints:
+    """Run COLMAP's point triangulator on the known poses, optionally followed by a
+    bundle adjustment of the points alone (poses and intrinsics held fixed)."""
+    pycolmap.logging.minloglevel = 2  # COLMAP logs every image at INFO level
+    reconstruction = pycolmap.Reconstruction()
+    image_ids = {}
+    for image_id, (name, camera, pose) in enumerate(
+        zip(data.names, data.cameras, data.poses, strict=True), start=1
+    ):
+        colmap_camera = camera.to_pycolmap()
+        colmap_camera.camera_id = image_id
+        reconstruction.add_camera_with_trivial_rig(colmap_camera)
+        image = pycolmap.Image(name=name, camera_id=image_id, image_id=image_id)
+        reconstruction.add_image_with_trivial_frame(image, pose.to_pycolmap())
+        image_ids[name] = image_id
+
+    with tempfile.TemporaryDirectory(prefix="rlocs-triangulation-") as workdir:
+        database_path = Path(workdir) / "database.db"
+        _write_database(database_path, reconstruction, data, image_ids)
+        options = pycolmap.IncrementalPipelineOptions()
+        options.triangulation.ignore_two_view_tracks = False
+        options.mapper.filter_max_reproj_error = max_reprojection_error_px
+        options.mapper.filter_min_tri_angle = min_triangulation_angle_deg
+        options.random_seed = 0
+        result = pycolmap.triangulate_points(
+            reconstruction, database_path, data.image_dir, Path(workdir) / "model",
+            options=options,
+        )
+    if bundle_adjustment and result.num_points3D() > 0:
+        _adjust_points_only(result)
+        result.update_point_3d_errors()
+    return _collect(result, data, image_ids, max_reprojection_error_px)
+
+
+def _write_database(
+    path: Path, reconstruction: pycolmap.Reconstruction, data: TriangulationInput,
+    image_ids: dict[str, int],
+) -> None:
+    database = pycolmap.Database.open(path)
+    try:
+        for camera in reconstruction.cameras.values():
+            database.write_camera(camera, use_camera_id=True)
+        for rig in reconstruction.rigs.values():
+            database.write_rig(rig, use_rig_id=True)
+        for frame in reconstruction.frames.values():
+            database.write_frame(frame, use_frame_id=True)
+        for image_id, image in reconstruction.images.items():
+            database.write_image(image, use_image_id=True)
+            database.write_keypoints(image_id, data.features[image.name].keypoints)
+        for (name1, name2), matches in data.verified.items():
+            indices = matches.indices.astype(np.uint32)
+            database.write_matches(image_ids[name1], image_ids[name2], indices)
+            geometry = pycolmap.TwoViewGeometry()
+            # Pairs left UNDEFINED are skipped by the triangulator as outdated.
+            geometry.config = pycolmap.TwoViewGeometryConfiguration.CALIBRATED
+            geometry.inlier_matches = indices
+            database.write_two_view_geometry(image_ids[name1], image_ids[name2], geometry)
+    finally:
+        database.close()
+
+
+def _adjust_points_only(reconstruction: pycolmap.Reconstruction) -> None:
+    config = pycolmap.BundleAdjustmentConfig()
+    for image_id, image in reconstruction.images.items():
+        config.add_image(image_id)
+        config.set_constant_cam_intrinsics(image.camera_id)
+        config.set_constant_rig_from_world_pose(image.frame_id)
+    options = pycolmap.BundleAdjustmentOptions()
+    pycolmap.create_default_bundle_adjuster(options, config, reconstruction).solve()
+
+
+def _collect(
+    reconstruction: pycolmap.Reconstruction, data: TriangulationInput,
+    image_ids: dict[str, int], max_error_px: float,
+) -> TriangulatedPoints:
+    names_by_id = {image_id: name for name, image_id in image_ids.items()}
+    point_ids = {name: np.full(len(data.features[name]), -1, np.int64) for name in data.names}
+    xyz, colors, errors = [], [], []
+    for point in reconstruction.points3D.values():
+        if point.error > max_error_px:
+            continue
+        index = len(xyz)
+        xyz.append(point.xyz)
+        colors.append(point.color)
+        errors.append(point.error)
+        for element in point.track.elements:
+            point_ids[names_by_id[element.image_id]][element.point2D_idx] = index
+    return TriangulatedPoints(
+        points3d=np.asarray(xyz, np.float64).reshape(-1, 3),
+        colors=np.asarray(colors, np.uint8).reshape(-1, 3),
+        errors=np.asarray(errors, np.float64),
+        point_ids=point_ids,
+    )

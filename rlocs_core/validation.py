@@ -1,0 +1,40 @@
+"""Turns pydantic validation errors into one message naming the file and key path."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ValidationError
+
+
+def format_validation_error(error: ValidationError, where: str, model: type[BaseModel]) -> str:
+    """One line per problem: ``where: key.path: what is wrong (what is allowed)``."""
+    lines = []
+    for problem in error.errors():
+        location = [str(part) for part in problem["loc"]]
+        path = ".".join(location) or "(top level)"
+        message = problem["msg"]
+        if problem["type"] == "extra_forbidden":
+            allowed = _allowed_keys(model, problem["loc"][:-1])
+            if allowed:
+                message += f"; allowed keys here: {', '.join(allowed)}"
+        elif problem["type"] == "missing":
+            message = "required key is missing"
+        else:
+            message += f" (got {problem.get('input')!r})"
+        lines.append(f"{where}: {path}: {message}")
+    return "\n".join(lines)
+
+
+def _allowed_keys(model: type[BaseModel], location: tuple[Any, ...]) -> list[str]:
+    current: Any = model
+    for part in location:
+        if not (isinstance(current, type) and issubclass(current, BaseModel)):
+            return []
+        field = current.model_fields.get(str(part))
+        if field is None:
+            return []
+        current = field.annotation
+    if isinstance(current, type) and issubclass(current, BaseModel):
+        return list(current.model_fields)
+    return []

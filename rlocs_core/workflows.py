@@ -1,0 +1,202 @@
+"""What each CLI command does, in terms of the stages; argument parsing lives in cli.py."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from rlocs_core.cache import default_cache_dir
+from rlocs_core.errors import InputError, RecipeError
+from rlocs_core.evaluation import Evaluation, evaluate
+from rlocs_core.mapping import build_map
+from rlocs_core.outputs import atomic_directory, write_json, write_text
+from rlocs_core.query_session import SUMMARY, TRAJECTORIES, LocalizationRun, localize_session
+from rlocs_core.recipe import (
+    PAPER_THRESHOLDS,
+    Recipe,
+    load_recipe,
+    recipe_snapshot,
+    snapshot_to_yaml,
+)
+from rlocs_core.registry import default_registry
+from rlocs_core.report import ReportRow, format_table
+from rlocs_core.sessions import read_session, read_trajectories
+
+RECIPES_DIR = Path(__file__).resolve().parents[1] / "recipes"
+DEFAULT_RECIPE = RECIPES_DIR / "default.yaml"
+
+
+def resolve_recipe_path(path: Path) -> Path:
+    """A recipe file, or the name of one shipped in recipes/ (``default``)."""
+    if path.is_file():
+        return path
+    shipped = RECIPES_DIR / f"{path.name.removesuffix('.yaml')}.yaml"
+    if path.parent == Path(".") and shipped.is_file():
+        return shipped
+    return path  # load_recipe reports the missing file
+
+
+def _recipe(args: Any) -> Recipe:
+    return load_recipe(resolve_recipe_path(args.recipe), args.overrides)
+
+
+def _cache_root(args: Any) -> Path | None:
+    if args.no_cache:
+        return None
+    return args.cache or default_cache_dir()
+
+
+def parse_thresholds(text: str | None, recipe: Recipe | None) -> list[tuple[float, float]]:
+    if text is None:
+        return list(recipe.evaluation.thresholds) if recipe else list(PAPER_THRESHOLDS)
+    thresholds = []
+    for part in text.replace(" ", "").split(";"):
+        try:
+            metres, degrees = (float(v) for v in part.split(","))
+        except ValueError:
+            raise RecipeError(
+                f"--thresholds: {part!r} is not METRES,DEGREES; write e.g. '0.25,2;0.5,5;5,10'"
+            ) from None
+        if metres <= 0 or degrees <= 0:
+            raise RecipeError(f"--thresholds: {part!r}: both values must be positive")
+        thresholds.append((metres, degrees))
+    return thresholds
+
+
+def command_plugins(args: Any) -> None:
+    plugins = default_registry().all()
+    rows = [("kind", "name", "package", "version")] + [
+        (p.kind, p.name, p.package, p.version) for p in plugins
+    ]
+    widths = [max(len(row[i]) for row in rows) for i in range(4)]
+    for row in rows:
+        print("  ".join(value.ljust(width) for value, width in zip(row, widths, strict=True)))
+    if args.verbose:
+        for p in plugins:
+            print(f"\n{p.kind} {p.name}:")
+            for field, info in p.cls.Params.model_fields.items():
+                print(f"  {field} = {info.default!r}  {info.description or ''}".rstrip())
+
+
+def command_recipe_check(args: Any) -> None:
+    recipe = _recipe(args)
+    print(snapshot_to_yaml(recipe_snapshot(recipe)), end="")
+    print(f"# {args.recipe}: valid", flush=True)
+
+
+def command_map(args: Any) -> None:
+    recipe = _recipe(args)
+    _, report = build_map(recipe, args.mapping, args.out, _cache_root(args),
+                          show_progress=not args.quiet)
+    print(f"map {args.out}: {report.num_images} images, {report.num_pairs} pairs, "
+          f"{report.num_points} points, mean track length {report.mean_track_length:.2f}")
+    print("seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in report.seconds.items()))
+
+
+def command_localize(args: Any) -> None:
+    recipe = _recipe(args)
+    run = localize_session(recipe, args.map, args.query, args.out, show_progress=not args.quiet)
+    localized = sum(r.localized for r in run.results)
+    print(f"localized {localized} / {len(run.results)} queries into {args.out}; "
+          f"{run.seconds_per_query:.3f} s per query (map loading {run.map_load_seconds:.2f} s)")
+
+
+def _evaluation_files(out: Path, evaluation: Evaluation, extra: dict[str, Any]) -> None:
+    write_json(out / "evaluation.json", {**evaluation.to_json(), **extra})
+    write_text(out / "evaluation.csv", evaluation.to_csv())
+
+
+def _evaluate_run(run: LocalizationRun, ground_truth: Path,
+                  thresholds: list[tuple[float, float]]) -> Evaluation:
+    names = {image.key: image.name for image in run.session.images}
+    return evaluate(run.estimates, read_trajectories(ground_truth), names, thresholds)
+
+
+def command_evaluate(args: Any) -> None:
+    results = Path(args.results)
+    summary: dict[str, Any] = {}
+    trajectories = results / TRAJECTORIES if results.is_dir() else results
+    if results.is_dir() and (results / SUMMARY).is_file():
+        summary = json.loads((results / SUMMARY).read_text())
+    estimates = read_trajectories(trajectories)
+    names = {}
+    if args.query is not None:
+        names = {i.key: i.name for i in read_session(args.query, require_poses=False).images}
+    evaluation = evaluate(estimates, read_trajectories(args.ground_truth), names,
+                          parse_thresholds(args.thresholds, None))
+    seconds = summary.get("seconds_per_query")
+    print(format_table([ReportRow(results.name, evaluation, seconds)]))
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        _evaluation_files(args.out, evaluation, {"seconds_per_query": seconds})
+
+
+def run_pipeline(
+    recipe: Recipe, mapping: Path, queries: list[tuple[str, Path, Path]], out: Path,
+    cache_root: Path | None, thresholds: list[tuple[float, float]], show_progress: bool,
+) -> list[ReportRow]:
+    """Map once, then localize and evaluate each (label, query session, ground truth).
+
+    With one query set, results go to OUT/localization and OUT/evaluation.json; with
+    several, to OUT/<label>/. OUT is replaced only when everything succeeded.
+    """
+    for _, query_dir, ground_truth in queries:  # fail before hours of mapping, not after
+        read_session(query_dir, require_poses=False)
+        read_trajectories(ground_truth)
+    rows = []
+    with atomic_directory(out) as staging:
+        start = time.perf_counter()
+        _, report = build_map(recipe, mapping, staging / "map", cache_root,
+                              show_progress=show_progress)
+        mapping_seconds = time.perf_counter() - start
+        for label, query_dir, ground_truth in queries:
+            target = staging if len(queries) == 1 else staging / label
+            run = localize_session(recipe, staging / "map", query_dir, target / "localization",
+                                   show_progress=show_progress)
+            evaluation = _evaluate_run(run, ground_truth, thresholds)
+            _evaluation_files(target, evaluation, {
+                "seconds_per_query": run.seconds_per_query,
+                "seconds_per_stage": run.stage_seconds(),
+                "map_load_seconds": run.map_load_seconds,
+                "mapping_seconds": mapping_seconds,
+                "mapping_seconds_per_stage": report.seconds,
+                "map_num_points": report.num_points,
+            })
+            rows.append(ReportRow(label, evaluation, run.seconds_per_query))
+        write_text(staging / "recipe.yaml", snapshot_to_yaml(recipe_snapshot(recipe)))
+    return rows
+
+
+def command_run(args: Any) -> None:
+    recipe = _recipe(args)
+    rows = run_pipeline(
+        recipe, args.mapping, [(args.query.name, args.query, args.ground_truth)], args.out,
+        _cache_root(args), parse_thresholds(args.thresholds, recipe), not args.quiet,
+    )
+    print(format_table(rows))
+    print(f"results in {args.out}/evaluation.json")
+
+
+def command_demo(args: Any) -> None:
+    from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
+
+    recipe = _recipe(args)
+    scene = args.out / "scene"
+    config = SyntheticSceneConfig(seed=args.seed)
+    if not scene.is_dir():
+        print(f"rendering the synthetic scene (seed {args.seed}) into {scene} ...", flush=True)
+        generate_scene(scene, config)
+    elif json.loads((scene / "scene.json").read_text()).get("config") != config.model_dump():
+        raise InputError(f"{scene} holds a scene made with other settings; remove it or choose "
+                         "another --out")
+    queries = [
+        (session, scene / session, scene / "ground_truth" / session / "trajectories.txt")
+        for session in ("query_day", "query_night")
+    ]
+    rows = run_pipeline(recipe, scene / "mapping", queries, args.out / "results",
+                        _cache_root(args), list(recipe.evaluation.thresholds), not args.quiet)
+    print(f"recipe {recipe.name}, synthetic scene seed {args.seed}")
+    print(format_table(rows))
+    print(f"results in {args.out / 'results'}")

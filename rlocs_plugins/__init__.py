@@ -1,0 +1,1 @@
+"""The built-in plugins of rlocs, registered through entry points like any third party's."""

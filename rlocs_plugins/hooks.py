@@ -1,0 +1,14 @@
+"""Entry-point module of the built-in plugins (``[project.entry-points.rlocs]``)."""
+
+from rlocs_core.hookspecs import hookimpl
+from rlocs_plugins.densevlad import DenseVLAD
+from rlocs_plugins.mnn_matcher import MutualNearestNeighbourMatcher
+from rlocs_plugins.opencv_pnp import OpenCVPnPSolver
+from rlocs_plugins.pycolmap_pnp import PycolmapPoseSolver
+from rlocs_plugins.sift import OpenCVSift
+
+
+@hookimpl
+def rlocs_plugin_classes() -> list[type]:
+    return [OpenCVSift, MutualNearestNeighbourMatcher, DenseVLAD, PycolmapPoseSolver,
+            OpenCVPnPSolver]

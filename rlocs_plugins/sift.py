@@ -1,0 +1,61 @@
+"""SIFT local features from OpenCV (``cv2.SIFT``).
+
+Chosen over pycolmap's and kornia's SIFT because it is the fastest correct one on CPU here;
+see docs/plugins.md and ``benchmarks/sift_implementations.py`` for the measurements.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from rlocs_core.features import Features
+from rlocs_core.interfaces import LocalFeature
+from rlocs_plugins.image_ops import l2_normalise, root_sift, to_grey
+
+# OpenCV puts the centre of the top-left pixel at (0, 0); COLMAP and rlocs at (0.5, 0.5).
+OPENCV_TO_COLMAP_PIXEL = 0.5
+
+
+class SiftParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    max_keypoints: int = Field(8192, ge=1, description="keep the strongest N responses")
+    root_sift: bool = Field(True, description="RootSIFT descriptors instead of L2-normalised SIFT")
+    contrast_threshold: float = Field(0.04, gt=0.0, description="OpenCV contrastThreshold")
+    edge_threshold: float = Field(10.0, gt=0.0, description="OpenCV edgeThreshold")
+    num_octave_layers: int = Field(3, ge=1)
+    sigma: float = Field(1.6, gt=0.0)
+
+
+class OpenCVSift(LocalFeature):
+    """Difference-of-Gaussians keypoints with (Root)SIFT descriptors, 128-D float32."""
+
+    name = "sift"
+    Params = SiftParams
+
+    def __init__(self, params: SiftParams | None = None) -> None:
+        super().__init__(params)
+        p = self.params
+        self._sift = cv2.SIFT_create(
+            nfeatures=p.max_keypoints,
+            nOctaveLayers=p.num_octave_layers,
+            contrastThreshold=p.contrast_threshold,
+            edgeThreshold=p.edge_threshold,
+            sigma=p.sigma,
+        )
+
+    def extract(self, image: np.ndarray) -> Features:
+        keypoints, descriptors = self._sift.detectAndCompute(to_grey(image), None)
+        if not keypoints:
+            return Features(
+                np.zeros((0, 2), np.float32), np.zeros((0,), np.float32),
+                np.zeros((0, 128), np.float32),
+            )
+        scores = np.array([k.response for k in keypoints], dtype=np.float32)
+        # nfeatures already caps the count; sorting makes the order independent of OpenCV's.
+        order = np.argsort(-scores, kind="stable")[: self.params.max_keypoints]
+        points = np.array([k.pt for k in keypoints], dtype=np.float32) + OPENCV_TO_COLMAP_PIXEL
+        descriptors = root_sift(descriptors) if self.params.root_sift else l2_normalise(descriptors)
+        return Features(points[order], scores[order], descriptors[order])
