@@ -12,18 +12,15 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-def epipolar_inliers(
+def sampson_distances_px(
     keypoints1: np.ndarray, camera1: Camera, pose1: Pose,
-    keypoints2: np.ndarray, camera2: Camera, pose2: Pose,
-    matches: Matches, max_error_px: float,
-) -> Matches:
-    """Matches whose Sampson distance to the epipolar geometry of the known poses is small.
+    keypoints2: np.ndarray, camera2: Camera, pose2: Pose, matches: Matches,
+) -> np.ndarray:
+    """Sampson distance of each match to the epipolar geometry of the known poses, in pixels.
 
     Works in normalised camera coordinates (so lens distortion is handled by the camera
-    model) and converts the threshold with the mean focal length of the two cameras.
+    model) and converts to pixels with the mean focal length of the two cameras.
     """
-    if len(matches) == 0:
-        return matches
     relative = pose2.compose(pose1.inverse())  # cam2_from_cam1
     essential = _skew(relative.translation) @ relative.rotation
     x1 = _normalised(camera1, keypoints1[matches.indices[:, 0]])
@@ -33,8 +30,20 @@ def epipolar_inliers(
     numerator = np.sum(x2 * ex1, axis=1) ** 2
     denominator = ex1[:, 0] ** 2 + ex1[:, 1] ** 2 + etx2[:, 0] ** 2 + etx2[:, 1] ** 2
     sampson = np.sqrt(numerator / np.maximum(denominator, 1e-18))
-    focal = 0.5 * (_mean_focal(camera1) + _mean_focal(camera2))
-    keep = sampson * focal < max_error_px
+    return sampson * 0.5 * (_mean_focal(camera1) + _mean_focal(camera2))
+
+
+def epipolar_inliers(
+    keypoints1: np.ndarray, camera1: Camera, pose1: Pose,
+    keypoints2: np.ndarray, camera2: Camera, pose2: Pose,
+    matches: Matches, max_error_px: float,
+) -> Matches:
+    """The matches within ``max_error_px`` (Sampson) of the known epipolar geometry."""
+    if len(matches) == 0:
+        return matches
+    keep = sampson_distances_px(
+        keypoints1, camera1, pose1, keypoints2, camera2, pose2, matches
+    ) < max_error_px
     return Matches(matches.indices[keep], matches.scores[keep])
 
 

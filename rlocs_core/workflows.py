@@ -115,6 +115,7 @@ def _evaluate_run(run: LocalizationRun, ground_truth: Path,
 
 
 def command_evaluate(args: Any) -> None:
+    thresholds = parse_thresholds(args.thresholds, None)
     results = Path(args.results)
     summary: dict[str, Any] = {}
     trajectories = results / TRAJECTORIES if results.is_dir() else results
@@ -124,8 +125,7 @@ def command_evaluate(args: Any) -> None:
     names = {}
     if args.query is not None:
         names = {i.key: i.name for i in read_session(args.query, require_poses=False).images}
-    evaluation = evaluate(estimates, read_trajectories(args.ground_truth), names,
-                          parse_thresholds(args.thresholds, None))
+    evaluation = evaluate(estimates, read_trajectories(args.ground_truth), names, thresholds)
     seconds = summary.get("seconds_per_query")
     print(format_table([ReportRow(results.name, evaluation, seconds)]))
     if args.out is not None:

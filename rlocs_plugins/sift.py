@@ -27,6 +27,9 @@ class SiftParams(BaseModel):
     edge_threshold: float = Field(10.0, gt=0.0, description="OpenCV edgeThreshold")
     num_octave_layers: int = Field(3, ge=1)
     sigma: float = Field(1.6, gt=0.0)
+    precise_upscale: bool = Field(
+        True, description="OpenCV's default 2x upscale shifts keypoints by +0.25 px; this fixes it"
+    )
 
 
 class OpenCVSift(LocalFeature):
@@ -44,6 +47,7 @@ class OpenCVSift(LocalFeature):
             contrastThreshold=p.contrast_threshold,
             edgeThreshold=p.edge_threshold,
             sigma=p.sigma,
+            enable_precise_upscale=p.precise_upscale,
         )
 
     def extract(self, image: np.ndarray) -> Features:

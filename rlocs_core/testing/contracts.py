@@ -1,0 +1,114 @@
+"""The contracts of DESIGN.md's plugin kinds, as plain assertions on small real inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rlocs_core.features import Features, Matches, PoseEstimate
+from rlocs_core.geometry import Camera, Pose, rotation_error_deg
+from rlocs_core.interfaces import GlobalDescriptor, LocalFeature, Matcher, Plugin, PoseSolver
+
+
+def textured_image(seed: int = 0, height: int = 240, width: int = 320) -> np.ndarray:
+    """An RGB uint8 image of random blobs and edges: plenty of corners for any detector."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    image = np.full((height, width, 3), 128, np.uint8)
+    for _ in range(120):
+        colour = tuple(int(c) for c in rng.integers(0, 256, 3))
+        centre = (int(rng.integers(0, width)), int(rng.integers(0, height)))
+        if rng.random() < 0.5:
+            radius = int(rng.integers(3, 20))
+            cv2.circle(image, centre, radius, colour, -1)
+        else:
+            size = rng.integers(4, 30, 2)
+            corner = (centre[0] + int(size[0]), centre[1] + int(size[1]))
+            cv2.rectangle(image, centre, corner, colour, -1)
+    return image
+
+
+def check_local_feature(plugin: LocalFeature) -> Features:
+    image = textured_image()
+    features = plugin.extract(image)
+    assert isinstance(features, Features)
+    n = len(features)
+    assert n > 0, "no keypoints on a richly textured image"
+    assert features.keypoints.dtype == np.float32 and features.keypoints.shape == (n, 2)
+    assert features.scores.shape == (n,) and features.descriptors.shape[0] == n
+    height, width = image.shape[:2]
+    x, y = features.keypoints[:, 0], features.keypoints[:, 1]
+    assert (x >= 0).all() and (x <= width).all() and (y >= 0).all() and (y <= height).all(), (
+        "keypoints must lie in the image, in COLMAP pixel convention"
+    )
+    again = plugin.extract(image)
+    np.testing.assert_array_equal(features.keypoints, again.keypoints, "extraction not repeatable")
+    return features
+
+
+def check_matcher(plugin: Matcher, features: Features) -> None:
+    permutation = np.random.default_rng(0).permutation(len(features))
+    matches = plugin.match(features, features.subset(permutation))
+    assert isinstance(matches, Matches)
+    assert matches.indices.dtype.kind == "i" and matches.scores.shape == (len(matches),)
+    assert len(matches) > 0.5 * len(features), "identical features should mostly match"
+    inverse = np.argsort(permutation)
+    correct = inverse[matches.indices[:, 0]] == matches.indices[:, 1]
+    assert correct.mean() > 0.95, "matching a set with its permutation must find the permutation"
+    empty = features.subset(np.zeros(0, np.int64))
+    assert len(plugin.match(empty, features)) == 0 and len(plugin.match(features, empty)) == 0
+
+
+def check_global_descriptor(plugin: GlobalDescriptor) -> None:
+    images = [textured_image(seed) for seed in range(4)]
+    if plugin.requires_fit:
+        plugin.fit(iter(images))
+    vectors = np.stack([plugin.describe(image) for image in images])
+    assert vectors.dtype == np.float32 and vectors.ndim == 2
+    np.testing.assert_allclose(np.linalg.norm(vectors, axis=1), 1.0, atol=1e-4)
+    shifted = np.roll(images[0], 7, axis=1)
+    similarity = vectors @ plugin.describe(shifted)
+    assert similarity.argmax() == 0, "a shifted image must be most similar to its original"
+    state = plugin.state()
+    if plugin.requires_fit:
+        fresh = type(plugin)(plugin.params)
+        fresh.load_state(state)
+        np.testing.assert_allclose(fresh.describe(images[1]), vectors[1], atol=1e-5)
+
+
+def check_pose_solver(plugin: PoseSolver, outlier_ratio: float = 0.3) -> PoseEstimate:
+    rng = np.random.default_rng(0)
+    camera = Camera("PINHOLE", 640, 480, (500.0, 500.0, 320.0, 240.0))
+    truth = Pose.from_quaternion(np.array([0.98, 0.1, -0.15, 0.05]) / np.linalg.norm(
+        [0.98, 0.1, -0.15, 0.05]), np.array([0.3, -0.2, 4.0]))
+    points_cam = np.column_stack([rng.uniform(-2, 2, 200), rng.uniform(-1.5, 1.5, 200),
+                                  rng.uniform(2, 6, 200)])
+    points_world = truth.inverse().transform(points_cam)
+    pixels = camera.project(points_cam) + rng.normal(0, 0.5, (200, 2))
+    outliers = rng.random(200) < outlier_ratio
+    pixels[outliers] = rng.uniform([0, 0], [640, 480], (outliers.sum(), 2))
+    estimate = plugin.solve(pixels, points_world, camera)
+    assert estimate is not None, "no pose from 200 matches with 30% outliers"
+    assert estimate.inlier_mask.shape == (200,) and estimate.inlier_mask.dtype == bool
+    assert np.linalg.norm(estimate.cam_from_world.center - truth.center) < 0.05
+    assert rotation_error_deg(estimate.cam_from_world, truth) < 0.5
+    assert estimate.inlier_mask[~outliers].mean() > 0.9
+    assert plugin.solve(pixels[:2], points_world[:2], camera) is None, "2 points define no pose"
+    return estimate
+
+
+def check_plugin(plugin: Plugin) -> None:
+    """Run the contract of the plugin's kind."""
+    if isinstance(plugin, LocalFeature):
+        check_local_feature(plugin)
+    elif isinstance(plugin, Matcher):
+        from rlocs_core.registry import default_registry
+
+        sift = default_registry().create("local_feature", "sift", {})
+        check_matcher(plugin, check_local_feature(sift))
+    elif isinstance(plugin, GlobalDescriptor):
+        check_global_descriptor(plugin)
+    elif isinstance(plugin, PoseSolver):
+        check_pose_solver(plugin)
+    else:
+        raise TypeError(f"no contract for plugins of kind {plugin.kind!r} yet")

@@ -1,0 +1,44 @@
+import subprocess
+import sys
+
+import pytest
+
+from rlocs_core.cli import build_parser, main
+
+from .conftest import DEFAULT_RECIPE
+
+COMMANDS = [["plugins"], ["recipe", "check"], ["map"], ["localize"], ["evaluate"], ["run"],
+            ["demo"]]
+
+
+@pytest.mark.parametrize("command", COMMANDS, ids=" ".join)
+def test_every_command_has_help(command, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        build_parser().parse_args([*command, "--help"])
+    assert exit_info.value.code == 0
+    assert "usage: rlocs" in capsys.readouterr().out
+
+
+def test_plugins_lists_builtins_with_package_and_version():
+    output = subprocess.run([sys.executable, "-m", "rlocs_core.cli", "plugins"],
+                            capture_output=True, text=True, check=True).stdout
+    lines = output.splitlines()
+    assert lines[0].split() == ["kind", "name", "package", "version"]
+    assert any(line.split()[:3] == ["local_feature", "sift", "rlocs"] for line in lines)
+
+
+def test_recipe_check_prints_the_resolved_recipe(capsys):
+    assert main(["recipe", "check", str(DEFAULT_RECIPE)]) == 0
+    output = capsys.readouterr().out
+    assert "contrast_threshold: 0.04" in output and output.rstrip().endswith("valid")
+
+
+def test_recipe_by_shipped_name(capsys):
+    assert main(["recipe", "check", "default"]) == 0
+
+
+def test_bad_thresholds_are_explained(tmp_path, capsys):
+    code = main(["evaluate", str(tmp_path), "--ground-truth", str(tmp_path / "gt.txt"),
+                 "--thresholds", "0.25;2"])
+    assert code == 2
+    assert "--thresholds: '0.25' is not METRES,DEGREES" in capsys.readouterr().err

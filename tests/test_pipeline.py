@@ -1,0 +1,88 @@
+"""End to end on the synthetic street: map, save, load, localize day and night, evaluate."""
+
+import json
+
+import numpy as np
+
+from rlocs_core.cache import FeatureCache
+from rlocs_core.cli import main
+from rlocs_core.components import Components
+from rlocs_core.recipe import load_recipe
+from rlocs_core.scene_map import load_map
+from rlocs_core.sessions import read_session
+
+from .conftest import DEFAULT_RECIPE
+
+
+def test_map_round_trips_through_disk(small_map):
+    scene_map = load_map(small_map)
+    assert len(scene_map.images) == 8
+    assert len(scene_map.points3d) > 500
+    observed = np.concatenate([ids[ids >= 0] for ids in scene_map.point_ids.values()])
+    assert set(observed) == set(range(len(scene_map.points3d))), "every point has a track"
+    lengths = np.bincount(observed, minlength=len(scene_map.points3d))
+    np.testing.assert_array_equal(lengths, scene_map.point_attributes["track_length"])
+    assert (scene_map.point_attributes["reprojection_error_px"] <= 4.0).all()
+    assert scene_map.manifest["local_feature"]["plugin"] == "sift"
+    assert "versions" in scene_map.recipe_yaml
+    assert scene_map.global_descriptors.shape == (8, 64 * 128)
+
+
+def test_triangulated_points_agree_with_rendered_depth(small_scene, small_map):
+    """The synthetic scene's depth maps are exact: map points must lie on the surfaces."""
+    scene_map = load_map(small_map)
+    image = scene_map.images[0]
+    depth = np.load(small_scene / "annotations" / "mapping" / f"{image.name.rsplit('.', 1)[0]}"
+                    ".depth.npy")
+    ids = scene_map.point_ids[image.name]
+    seen = np.flatnonzero(ids >= 0)
+    points_cam = image.cam_from_world.transform(scene_map.points3d[ids[seen]])
+    pixels = scene_map.features[image.name].keypoints[seen]
+    rows = np.clip((pixels[:, 1] - 0.5).round().astype(int), 0, depth.shape[0] - 1)
+    cols = np.clip((pixels[:, 0] - 0.5).round().astype(int), 0, depth.shape[1] - 1)
+    relative = np.abs(points_cam[:, 2] - depth[rows, cols]) / depth[rows, cols]
+    assert np.median(relative) < 0.01
+
+
+def test_run_localizes_day_queries_and_records_provenance(small_scene, tmp_path):
+    out = tmp_path / "out"
+    code = main([
+        "--quiet", "run", str(DEFAULT_RECIPE), "--mapping", str(small_scene / "mapping"),
+        "--query", str(small_scene / "query_day"),
+        "--ground-truth", str(small_scene / "ground_truth" / "query_day" / "trajectories.txt"),
+        "--out", str(out), "--cache", str(tmp_path / "cache"),
+    ])
+    assert code == 0
+    evaluation = json.loads((out / "evaluation.json").read_text())
+    assert evaluation["num_queries"] == 3
+    assert evaluation["recall"][0] >= 66.0
+    assert evaluation["median_position_error_m"] < 0.1
+    for name in ("trajectories.txt", "results_ltvl.txt", "queries.json", "localization.json",
+                 "recipe.yaml"):
+        assert (out / "localization" / name).is_file()
+    assert (out / "map" / "rlocs" / "manifest.json").is_file()
+    assert (out / "evaluation.csv").read_text().startswith("name,localized,")
+
+    # The cache holds every mapping image's features for a resumed run.
+    components = Components.from_recipe(load_recipe(DEFAULT_RECIPE))
+    cache = FeatureCache(tmp_path / "cache", components.identities["local_feature"])
+    for image in read_session(small_scene / "mapping", require_poses=True).images:
+        assert cache.load(image.path) is not None
+
+
+def test_localize_and_evaluate_commands_on_night_queries(small_scene, small_map, tmp_path,
+                                                         capsys):
+    out = tmp_path / "night"
+    assert main(["--quiet", "localize", str(DEFAULT_RECIPE), "--map", str(small_map),
+                 "--query", str(small_scene / "query_night"), "--out", str(out)]) == 0
+    records = json.loads((out / "queries.json").read_text())
+    assert len(records) == 3
+    assert all(len(r["retrieved"]) == 3 for r in records)
+    assert main(["evaluate", str(out), "--ground-truth",
+                 str(small_scene / "ground_truth" / "query_night" / "trajectories.txt"),
+                 "--query", str(small_scene / "query_night"), "--out", str(tmp_path / "eval"),
+                 "--thresholds", "0.5,5;5,10"]) == 0
+    printed = capsys.readouterr().out
+    assert "(0.5m, 5°) / (5m, 10°)" in printed
+    evaluation = json.loads((tmp_path / "eval" / "evaluation.json").read_text())
+    assert evaluation["thresholds"] == [[0.5, 5.0], [5.0, 10.0]]

@@ -1,0 +1,14 @@
+"""Every installed plugin passes the contract of its kind."""
+
+import pytest
+
+from rlocs_core.registry import default_registry
+from rlocs_core.testing import check_plugin
+
+CONTRACT_KINDS = {"local_feature", "matcher", "global_descriptor", "pose_solver"}
+PLUGINS = [info for info in default_registry().all() if info.kind in CONTRACT_KINDS]
+
+
+@pytest.mark.parametrize("info", PLUGINS, ids=lambda info: f"{info.kind}:{info.name}")
+def test_plugin_meets_its_contract(info):
+    check_plugin(info.cls())
