@@ -8,7 +8,7 @@ description: Offline RLOCS baseline (SIFT + MNN + DenseVLAD + LO-RANSAC PnP), no
 local_feature:
   plugin: sift
   params:
-    max_keypoints: 8192
+    max_keypoints: 4096
     root_sift: true
 
 matcher:

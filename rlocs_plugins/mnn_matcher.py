@@ -35,10 +35,11 @@ class MutualNearestNeighbourMatcher(Matcher):
         db = torch.from_numpy(np.ascontiguousarray(b.descriptors, dtype=np.float32))
         norm_a, norm_b = (da * da).sum(1), (db * db).sum(1)
         # |a-b|² = |a|² + |b|² - 2ab. Per row |a|² is constant, so rank by 2ab - |b|²: one
-        # matrix product and no full-size temporaries on the hot path.
+        # matrix product and no full-size temporaries.
         score_rows = torch.addmm(-norm_b[None], da, db.T, alpha=2.0)
         k = min(2, len(b))
         best, nearest = score_rows.topk(k, dim=1)
+        del score_rows
         d1 = (norm_a - best[:, 0]).clamp(min=0.0).sqrt()
         keep = torch.ones(len(a), dtype=torch.bool)
         score = torch.ones(len(a))
@@ -48,12 +49,16 @@ class MutualNearestNeighbourMatcher(Matcher):
             score = 1.0 - ratio
             if self.params.ratio_threshold < 1.0:
                 keep &= ratio < self.params.ratio_threshold
-        if self.params.mutual:
-            # Per column rank by 2ab - |a|², reusing the same buffer in place.
-            back = score_rows.add_(norm_b[None]).sub_(norm_a[:, None]).argmax(dim=0)
-            keep &= back[nearest[:, 0]] == torch.arange(len(a))
         if self.params.max_distance is not None:
             keep &= d1 <= self.params.max_distance
         rows = torch.nonzero(keep).squeeze(1)
-        indices = torch.stack([rows, nearest[rows, 0]], dim=1).numpy().astype(np.int64)
+        columns = nearest[rows, 0]
+        if self.params.mutual and len(rows):
+            # The reverse search only for the columns that were chosen: far fewer than all,
+            # and a row-wise argmax, which is several times faster than a column-wise one.
+            unique_columns, position = torch.unique(columns, return_inverse=True)
+            score_columns = torch.addmm(-norm_a[None], db[unique_columns], da.T, alpha=2.0)
+            mutual = score_columns.argmax(dim=1)[position] == rows
+            rows, columns = rows[mutual], columns[mutual]
+        indices = torch.stack([rows, columns], dim=1).numpy().astype(np.int64)
         return Matches(indices, score[rows].numpy().astype(np.float32))

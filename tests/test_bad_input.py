@@ -112,7 +112,7 @@ def test_map_built_with_other_features(small_scene, small_map, tmp_path, capsys)
         "--query", str(small_scene / "query_day"), "--out", str(out),
     ])
     assert_failed_cleanly(code, capsys, out, "the map was built with local_feature sift",
-                          "'max_keypoints': 8192", "'max_keypoints': 500", "rlocs/recipe.yaml")
+                          "'max_keypoints': 4096", "'max_keypoints': 500", "rlocs/recipe.yaml")
 
 
 def test_not_a_map(small_scene, tmp_path, capsys):
