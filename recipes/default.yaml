@@ -34,7 +34,6 @@ mapping:
   max_epipolar_error_px: 4.0
   max_reprojection_error_px: 4.0
   min_triangulation_angle_deg: 1.5
-  bundle_adjustment: false
 
 localization:
   retrieval_top_k: 3

@@ -17,6 +17,7 @@ import numpy as np
 from rlocs_core import __version__
 from rlocs_core.cache import FeatureCache
 from rlocs_core.components import Components
+from rlocs_core.errors import InputError
 from rlocs_core.executor import Executor
 from rlocs_core.extraction import extract_features
 from rlocs_core.images import read_image
@@ -104,8 +105,13 @@ def build_map(
         ),
         recipe.mapping.max_reprojection_error_px,
         recipe.mapping.min_triangulation_angle_deg,
-        recipe.mapping.bundle_adjustment,
     )
+    if len(points.points3d) == 0:
+        raise InputError(
+            f"mapping {session.root}: no 3D point could be triangulated from "
+            f"{sum(len(m) for m in verified.values())} verified matches; check that the images "
+            "overlap and that trajectories.txt holds world-to-camera poses in metres"
+        )
     centers = np.stack([session.poses[name].center for name in names])
     attributes = visibility_cones(points.points3d, centers, [points.point_ids[n] for n in names])
     attributes["reprojection_error_px"] = points.errors

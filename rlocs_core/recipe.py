@@ -52,7 +52,6 @@ class MappingSettings(_Strict):
     max_epipolar_error_px: PositiveFloat = 4.0
     max_reprojection_error_px: PositiveFloat = 4.0
     min_triangulation_angle_deg: float = Field(1.5, ge=0.0, le=90.0)
-    bundle_adjustment: bool = False
 
 
 class LocalizationSettings(_Strict):

@@ -39,10 +39,12 @@ def triangulate(
     data: TriangulationInput,
     max_reprojection_error_px: float,
     min_triangulation_angle_deg: float,
-    bundle_adjustment: bool,
 ) -> TriangulatedPoints:
-    """Run COLMAP's point triangulator on the known poses, optionally followed by a
-    bundle adjustment of the points alone (poses and intrinsics held fixed)."""
+    """Run COLMAP's point triangulator on the known poses.
+
+    It triangulates, merges and completes tracks, then re-triangulates and runs a bundle
+    adjustment of the points alone (poses and intrinsics held constant) before filtering.
+    """
     pycolmap.logging.minloglevel = 2  # COLMAP logs every image at INFO level
     reconstruction = pycolmap.Reconstruction()
     image_ids = {}
@@ -68,9 +70,6 @@ def triangulate(
             reconstruction, database_path, data.image_dir, Path(workdir) / "model",
             options=options,
         )
-    if bundle_adjustment and result.num_points3D() > 0:
-        _adjust_points_only(result)
-        result.update_point_3d_errors()
     return _collect(result, data, image_ids, max_reprojection_error_px)
 
 
@@ -99,16 +98,6 @@ def _write_database(
             database.write_two_view_geometry(image_ids[name1], image_ids[name2], geometry)
     finally:
         database.close()
-
-
-def _adjust_points_only(reconstruction: pycolmap.Reconstruction) -> None:
-    config = pycolmap.BundleAdjustmentConfig()
-    for image_id, image in reconstruction.images.items():
-        config.add_image(image_id)
-        config.set_constant_cam_intrinsics(image.camera_id)
-        config.set_constant_rig_from_world_pose(image.frame_id)
-    options = pycolmap.BundleAdjustmentOptions()
-    pycolmap.create_default_bundle_adjuster(options, config, reconstruction).solve()
 
 
 def _collect(

@@ -130,3 +130,19 @@ def test_a_failed_run_leaves_the_previous_output_untouched(small_scene, tmp_path
     first_image(scene / "query_day").write_bytes(b"garbage")
     assert run(scene, out) == 2
     assert (out / "earlier.txt").read_text() == "keep me"
+
+
+def test_mapping_poses_that_contradict_the_images(small_scene, tmp_path, capsys):
+    """Camera-to-world poses given as world-to-camera: nothing passes the epipolar check."""
+    scene = copy_scene(small_scene, tmp_path)
+    trajectories = scene / "mapping" / "sensors" / "trajectories.txt"
+    lines = []
+    for line in trajectories.read_text().splitlines():
+        if line.startswith("#"):
+            lines.append(line)
+            continue
+        timestamp, sensor, qw, qx, qy, qz, tx, ty, tz = (v.strip() for v in line.split(","))
+        lines.append(", ".join([timestamp, sensor, qw, qx, qy, qz, tz, tx, ty]))  # scrambled
+    trajectories.write_text("\n".join(lines) + "\n")
+    assert_failed_cleanly(run(scene, tmp_path / "out"), capsys, tmp_path / "out",
+                          "no 3D point could be triangulated", "world-to-camera")
