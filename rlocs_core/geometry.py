@@ -98,10 +98,6 @@ class Pose:
         matrix = np.asarray(rigid.matrix())
         return cls(matrix[:, :3].copy(), matrix[:, 3].copy())
 
-    @classmethod
-    def identity(cls) -> Pose:
-        return cls(np.eye(3), np.zeros(3))
-
     @property
     def quaternion(self) -> np.ndarray:
         """(w, x, y, z), with w >= 0."""

@@ -9,7 +9,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
@@ -33,11 +33,6 @@ class Plugin(ABC):
 
     def __init__(self, params: BaseModel | None = None) -> None:
         self.params = params if params is not None else self.Params()
-
-    @classmethod
-    def describe_params(cls) -> dict[str, Any]:
-        """JSON schema of the parameters, shown by ``rlocs plugins --verbose``."""
-        return cls.Params.model_json_schema()
 
 
 class LocalFeature(Plugin):

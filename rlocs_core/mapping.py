@@ -6,7 +6,6 @@ observation constraints → map directory (written atomically).
 
 from __future__ import annotations
 
-import logging
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -30,8 +29,6 @@ from rlocs_core.scene_map import MapImage, SceneMap
 from rlocs_core.sessions import IMAGES_DIR, Session, read_session
 from rlocs_core.triangulation import TriangulationInput, triangulate
 from rlocs_core.two_view import epipolar_inliers
-
-logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,6 @@ class Registry:
     """All plugins known to one pluggy plugin manager, by kind and name."""
 
     def __init__(self, manager: pluggy.PluginManager) -> None:
-        self._manager = manager
         self._plugins: dict[tuple[str, str], PluginInfo] = {}
         distributions = {id(plugin): dist for plugin, dist in manager.list_plugin_distinfo()}
         for impl in manager.hook.rlocs_plugin_classes.get_hookimpls():

@@ -8,7 +8,7 @@ kapture has no slot for. See docs/data-formats.md.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -61,13 +61,6 @@ class SceneMap:
     global_state: dict[str, np.ndarray]
     manifest: dict[str, Any]
     recipe_yaml: str = ""
-    _index: dict[str, int] = field(default_factory=dict, repr=False)
-
-    def __post_init__(self) -> None:
-        self._index = {image.name: i for i, image in enumerate(self.images)}
-
-    def index_of(self, name: str) -> int:
-        return self._index[name]
 
     @property
     def local_feature_type(self) -> str:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 from pathlib import Path
 
 import kapture
@@ -38,13 +37,6 @@ class Session:
     root: Path
     images: list[SessionImage]
     poses: dict[str, Pose]
-
-    def image(self, name: str) -> SessionImage:
-        return self._by_name[name]
-
-    @cached_property
-    def _by_name(self) -> dict[str, SessionImage]:
-        return {image.name: image for image in self.images}
 
 
 def camera_from_kapture(sensor: kapture.Camera, where: str) -> Camera:

@@ -77,7 +77,8 @@ def command_plugins(args: Any) -> None:
         for p in plugins:
             print(f"\n{p.kind} {p.name}:")
             for field, info in p.cls.Params.model_fields.items():
-                print(f"  {field} = {info.default!r}  {info.description or ''}".rstrip())
+                default = info.get_default(call_default_factory=True)
+                print(f"  {field} = {default!r}  {info.description or ''}".rstrip())
 
 
 def command_recipe_check(args: Any) -> None:

@@ -42,3 +42,10 @@ def test_bad_thresholds_are_explained(tmp_path, capsys):
                  "--thresholds", "0.25;2"])
     assert code == 2
     assert "--thresholds: '0.25' is not METRES,DEGREES" in capsys.readouterr().err
+
+
+def test_plugins_verbose_shows_parameters_with_defaults(capsys):
+    assert main(["plugins", "--verbose"]) == 0
+    output = capsys.readouterr().out
+    assert "patch_sizes_px = [16.0, 24.0, 32.0]" in output
+    assert "ratio_threshold = 0.8  max d1/d2 (Lowe)" in output
