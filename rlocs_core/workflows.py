@@ -170,10 +170,16 @@ def run_pipeline(
     return rows
 
 
+def _label(session: Path) -> str:
+    """``scene/session`` for the table, e.g. ``fountain-P11/query``."""
+    resolved = session.resolve()
+    return f"{resolved.parent.name}/{resolved.name}"
+
+
 def command_run(args: Any) -> None:
     recipe = _recipe(args)
     rows = run_pipeline(
-        recipe, args.mapping, [(args.query.name, args.query, args.ground_truth)], args.out,
+        recipe, args.mapping, [(_label(args.query), args.query, args.ground_truth)], args.out,
         _cache_root(args), parse_thresholds(args.thresholds, recipe), not args.quiet,
     )
     print(format_table(rows))

@@ -86,3 +86,15 @@ def test_localize_and_evaluate_commands_on_night_queries(small_scene, small_map,
     assert "(0.5m, 5°) / (5m, 10°)" in printed
     evaluation = json.loads((tmp_path / "eval" / "evaluation.json").read_text())
     assert evaluation["thresholds"] == [[0.5, 5.0], [5.0, 10.0]]
+
+
+def test_mapping_is_reproducible_and_threads_change_nothing(small_scene, small_map, tmp_path):
+    """Same inputs, same recipe: the same map, byte for byte, with one worker or two."""
+    from rlocs_core.mapping import build_map
+
+    again = tmp_path / "again"
+    build_map(load_recipe(DEFAULT_RECIPE, ["execution.workers=2"]), small_scene / "mapping",
+              again, None, show_progress=False)
+    for relative in ("reconstruction/points3d.txt", "reconstruction/observations.txt",
+                     "rlocs/manifest.json"):
+        assert (again / relative).read_bytes() == (small_map / relative).read_bytes(), relative
