@@ -6,12 +6,11 @@ See :mod:`rlocs_core.synthetic` for the layout written.
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from pathlib import Path
 
 import numpy as np
 
+from rlocs_core.outputs import atomic_directory
 from rlocs_core.synthetic.appearance import day_query_image, night_image
 from rlocs_core.synthetic.camera import PinholeCamera
 from rlocs_core.synthetic.config import SyntheticSceneConfig
@@ -72,16 +71,6 @@ def generate_scene(out_dir: Path | str, config: SyntheticSceneConfig | None = No
         raise FileExistsError(
             f"{out_dir} already exists and is not an empty directory; refusing to overwrite it"
         )
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir.parent / f".{out_dir.name}.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)  # left over by a killed run that had our pid
-    try:
-        tmp.mkdir()
-        _write_contents(tmp, config)
-        if out_dir.exists():
-            out_dir.rmdir()  # empty, checked above; renaming onto a directory is not portable
-        os.replace(tmp, out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    with atomic_directory(out_dir) as staging:
+        _write_contents(staging, config)
     return out_dir

@@ -16,6 +16,7 @@ import kapture.io.csv as kapture_csv
 import numpy as np
 
 from rlocs_core.geometry import Pose
+from rlocs_core.sessions import trajectories_to_kapture
 from rlocs_core.synthetic.camera import PinholeCamera
 
 SENSOR_ID = "cam"
@@ -38,7 +39,7 @@ class SessionWriter:
             kapture.CameraType.PINHOLE, camera.params, name="synthetic"
         )
         self.records = kapture.RecordsCamera()
-        self.trajectories = kapture.Trajectories()
+        self.poses: dict[tuple[int, str], Pose] = {}
         self.count = 0
         self.images_dir = root / session / "sensors" / "records_data"
         self.annotations_dir = root / "annotations" / session
@@ -56,17 +57,16 @@ class SessionWriter:
         _write_png(self.annotations_dir / f"{stem}.labels.png", labels)
         np.save(self.annotations_dir / f"{stem}.depth.npy", depth.astype(np.float32))
         self.records[timestamp, SENSOR_ID] = name
-        self.trajectories[timestamp, SENSOR_ID] = kapture.PoseTransform(
-            r=[float(c) for c in pose.quaternion], t=[float(c) for c in pose.translation]
-        )
+        self.poses[timestamp, SENSOR_ID] = pose
 
     def close(self) -> None:
         """Write the kapture files of the session (and its ground truth for query sessions)."""
-        public = self.trajectories if self.poses_public else None
+        trajectories = trajectories_to_kapture(self.poses)
+        public = trajectories if self.poses_public else None
         kapture_csv.kapture_to_dir(
             str(self.root / self.session),
             kapture.Kapture(sensors=self.sensors, records_camera=self.records, trajectories=public),
         )
         if not self.poses_public:
             truth = self.root / "ground_truth" / self.session / "trajectories.txt"
-            kapture_csv.trajectories_to_file(str(truth), self.trajectories)
+            kapture_csv.trajectories_to_file(str(truth), trajectories)
