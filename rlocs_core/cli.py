@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -53,14 +54,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"rlocs {__version__}")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    # --quiet is accepted after the command too; SUPPRESS keeps a sub-command from
+    # resetting a --quiet given before it.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS,
+                        help="no progress bars")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    add_command = partial(commands.add_parser, parents=[common])
 
-    plugins = commands.add_parser("plugins", help="list installed plugins",
+    plugins = add_command("plugins", help="list installed plugins",
                                   description="List every plugin found through entry points.")
     plugins.add_argument("--verbose", action="store_true", help="show each plugin's parameters")
     plugins.set_defaults(handler=command_plugins)
 
-    recipe = commands.add_parser("recipe", help="recipe tools")
+    recipe = add_command("recipe", help="recipe tools")
     recipe_commands = recipe.add_subparsers(dest="recipe_command", required=True)
     check = recipe_commands.add_parser(
         "check", help="validate a recipe and print it resolved",
@@ -70,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_recipe_arguments(check)
     check.set_defaults(handler=command_recipe_check)
 
-    mapping = commands.add_parser(
+    mapping = add_command(
         "map", help="build a map from a mapping session with known poses",
         description="Extract features, pick pairs, match, verify with the known poses, "
                     "triangulate, and write the map directory.",
@@ -81,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_cache_arguments(mapping)
     mapping.set_defaults(handler=command_map)
 
-    localize = commands.add_parser(
+    localize = add_command(
         "localize", help="localize a query session against a map",
         description="Write trajectories.txt (kapture), results_ltvl.txt, queries.json (one "
                     "record per query) and localization.json to --out.",
@@ -92,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     localize.add_argument("--out", type=Path, required=True, help="results directory to write")
     localize.set_defaults(handler=command_localize)
 
-    evaluate = commands.add_parser(
+    evaluate = add_command(
         "evaluate", help="compare estimated poses with ground truth",
         description="Position and rotation errors per query, recall at thresholds, medians.",
     )
@@ -107,7 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_thresholds_argument(evaluate)
     evaluate.set_defaults(handler=command_evaluate)
 
-    run = commands.add_parser(
+    run = add_command(
         "run", help="map + localize + evaluate in one go",
         description="Writes OUT/map, OUT/localization, OUT/evaluation.json and "
                     "OUT/evaluation.csv; OUT appears only when complete.",
@@ -122,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_thresholds_argument(run)
     run.set_defaults(handler=command_run)
 
-    demo = commands.add_parser(
+    demo = add_command(
         "demo", help="generate a synthetic street and localize day and night queries",
         description="Render the default synthetic scene, build its map and print the "
                     "threshold table for day and night queries.",

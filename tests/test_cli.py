@@ -49,3 +49,12 @@ def test_plugins_verbose_shows_parameters_with_defaults(capsys):
     output = capsys.readouterr().out
     assert "patch_sizes_px = [16.0, 24.0, 32.0]" in output
     assert "ratio_threshold = 0.8  max d1/d2 (Lowe)" in output
+
+
+@pytest.mark.parametrize(("argv", "quiet"), [
+    (["--quiet", "localize", "r", "--map", "m", "--query", "q", "--out", "o"], True),
+    (["localize", "r", "--map", "m", "--query", "q", "--out", "o", "--quiet"], True),
+    (["localize", "r", "--map", "m", "--query", "q", "--out", "o"], False),
+])
+def test_quiet_before_or_after_the_command(argv, quiet):
+    assert build_parser().parse_args(argv).quiet is quiet
