@@ -98,3 +98,16 @@ def test_mapping_is_reproducible_and_threads_change_nothing(small_scene, small_m
     for relative in ("reconstruction/points3d.txt", "reconstruction/observations.txt",
                      "rlocs/manifest.json"):
         assert (again / relative).read_bytes() == (small_map / relative).read_bytes(), relative
+
+
+def test_the_map_is_a_kapture_that_kapture_itself_reads(small_map):
+    import kapture.io.csv as kcsv
+
+    loaded = kcsv.kapture_from_dir(str(small_map))
+    ours = load_map(small_map)
+    assert set(loaded.keypoints) == {"sift"} and set(loaded.global_features) == {"densevlad"}
+    assert len(loaded.keypoints["sift"]) == len(ours.images)
+    assert loaded.descriptors["sift"].dsize == 128
+    assert loaded.points3d.shape == (len(ours.points3d), 6)
+    assert len(list(loaded.observations.key_pairs())) == len(ours.points3d)
+    assert len(list(loaded.trajectories.key_pairs())) == len(ours.images)
