@@ -115,3 +115,24 @@ def test_opencv_default_upscale_bias_is_what_precise_upscale_removes():
     image = np.dstack([cv2.GaussianBlur(image, (0, 0), 2.0)] * 3)
     biased = OpenCVSift(SiftParams(precise_upscale=False)).extract(image)
     np.testing.assert_allclose(biased.keypoints[0], [120.75, 100.75], atol=0.05)
+
+
+@pytest.mark.parametrize("solver", [PycolmapPoseSolver(), OpenCVPnPSolver()])
+@pytest.mark.parametrize(("model", "params"), [
+    ("SIMPLE_RADIAL", (500.0, 320.0, 240.0, -0.08)),
+    ("OPENCV", (500.0, 505.0, 321.0, 239.0, -0.1, 0.02, 0.001, -0.002)),
+])
+def test_pose_solvers_handle_lens_distortion(solver, model, params):
+    from rlocs_core.geometry import Camera, Pose, rotation_error_deg
+
+    rng = np.random.default_rng(1)
+    camera = Camera(model, 640, 480, params)
+    truth = Pose.from_quaternion(np.array([1.0, 0.05, -0.1, 0.02]) / np.linalg.norm(
+        [1.0, 0.05, -0.1, 0.02]), np.array([0.1, 0.2, 3.0]))
+    points_cam = np.column_stack([rng.uniform(-2, 2, 150), rng.uniform(-1.5, 1.5, 150),
+                                  rng.uniform(2, 5, 150)])
+    pixels = camera.project(points_cam)
+    estimate = solver.solve(pixels, truth.inverse().transform(points_cam), camera)
+    assert estimate is not None and estimate.num_inliers > 140
+    assert np.linalg.norm(estimate.cam_from_world.center - truth.center) < 1e-3
+    assert rotation_error_deg(estimate.cam_from_world, truth) < 0.01
