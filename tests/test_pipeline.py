@@ -121,3 +121,28 @@ def test_an_image_of_nothing_is_not_localized(small_map):
     result = localizer.localize("blank", blank, localizer.map.images[0].camera)
     assert not result.localized and result.num_correspondences == 0
     assert result.to_json()["qvec_wxyz"] is None
+
+
+def test_image_names_with_folders_as_in_aachen(small_scene, tmp_path):
+    """kapture names images by path under records_data (``db/1.jpg``, ``query/night/x.jpg``)."""
+    import shutil
+
+    scene = tmp_path / "scene"
+    shutil.copytree(small_scene, scene)
+    for session in ("mapping", "query_day"):
+        data = scene / session / "sensors" / "records_data"
+        (data / "cam" / "a").mkdir(parents=True)
+        for image in data.glob("*.png"):
+            image.rename(data / "cam" / "a" / image.name)
+        records = scene / session / "sensors" / "records_camera.txt"
+        records.write_text(records.read_text().replace(", map_", ", cam/a/map_")
+                           .replace(", day_", ", cam/a/day_"))
+    out = tmp_path / "out"
+    assert main(["--quiet", "run", str(DEFAULT_RECIPE), "--mapping", str(scene / "mapping"),
+                 "--query", str(scene / "query_day"), "--ground-truth",
+                 str(scene / "ground_truth" / "query_day" / "trajectories.txt"),
+                 "--out", str(out), "--no-cache"]) == 0
+    assert json.loads((out / "evaluation.json").read_text())["num_localized"] == 3
+    ltvl = (out / "localization" / "results_ltvl.txt").read_text()
+    assert ltvl.startswith("cam/a/day_0000.png ")
+    assert load_map(out / "map").images[0].name == "cam/a/map_0000.png"
