@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from rlocs_core import __version__
 from rlocs_core.cache import default_cache_dir
 from rlocs_core.errors import InputError, RecipeError
 from rlocs_core.evaluation import Evaluation, evaluate
@@ -131,7 +132,12 @@ def command_evaluate(args: Any) -> None:
     print(format_table([ReportRow(results.name, evaluation, seconds)]))
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-        _evaluation_files(args.out, evaluation, {"seconds_per_query": seconds})
+        _evaluation_files(args.out, evaluation, {
+            "seconds_per_query": seconds,
+            "estimates": str(trajectories.resolve()),
+            "ground_truth": str(Path(args.ground_truth).resolve()),
+            "versions": summary.get("versions", {"rlocs": __version__}),
+        })
 
 
 def run_pipeline(
@@ -147,6 +153,7 @@ def run_pipeline(
         read_session(query_dir, require_poses=False)
         read_trajectories(ground_truth)
     rows = []
+    snapshot = recipe_snapshot(recipe)
     with atomic_directory(out) as staging:
         start = time.perf_counter()
         _, report = build_map(recipe, mapping, staging / "map", cache_root,
@@ -164,9 +171,11 @@ def run_pipeline(
                 "mapping_seconds": mapping_seconds,
                 "mapping_seconds_per_stage": report.seconds,
                 "map_num_points": report.num_points,
+                "ground_truth": str(Path(ground_truth).resolve()),
+                "versions": snapshot["versions"],
             })
             rows.append(ReportRow(label, evaluation, run.seconds_per_query))
-        write_text(staging / "recipe.yaml", snapshot_to_yaml(recipe_snapshot(recipe)))
+        write_text(staging / "recipe.yaml", snapshot_to_yaml(snapshot))
     return rows
 
 

@@ -86,6 +86,8 @@ def test_localize_and_evaluate_commands_on_night_queries(small_scene, small_map,
     assert "(0.5m, 5°) / (5m, 10°)" in printed
     evaluation = json.loads((tmp_path / "eval" / "evaluation.json").read_text())
     assert evaluation["thresholds"] == [[0.5, 5.0], [5.0, 10.0]]
+    assert evaluation["versions"]["matcher"]["package"] == "rlocs"
+    assert evaluation["estimates"].endswith("trajectories.txt")
 
 
 def test_mapping_is_reproducible_and_threads_change_nothing(small_scene, small_map, tmp_path):

@@ -31,6 +31,7 @@ def test_default_recipe_localizes_every_query(name, tmp_path):
     assert evaluation["num_localized"] == evaluation["num_queries"] > 0
     assert evaluation["median_position_error_m"] < 0.01
     assert evaluation["seconds_per_query"] > 0
+    assert evaluation["versions"]["local_feature"]["package"] == "rlocs"
     for stage in ("extraction", "retrieval", "matching", "pose"):
         assert stage in evaluation["seconds_per_stage"]
     records = json.loads((out / "localization" / "queries.json").read_text())
