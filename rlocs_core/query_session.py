@@ -11,6 +11,7 @@ import kapture.io.csv as kcsv
 
 from rlocs_core import __version__
 from rlocs_core.executor import Executor
+from rlocs_core.geometry import Pose
 from rlocs_core.localization import Localizer, QueryResult
 from rlocs_core.outputs import atomic_directory, write_json, write_text
 from rlocs_core.recipe import Recipe, recipe_snapshot, snapshot_to_yaml
@@ -31,7 +32,7 @@ class LocalizationRun:
     map_load_seconds: float
 
     @property
-    def estimates(self) -> dict[RecordKey, Any]:
+    def estimates(self) -> dict[RecordKey, Pose]:
         return {
             image.key: result.cam_from_world
             for image, result in zip(self.session.images, self.results, strict=True)
