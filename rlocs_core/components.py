@@ -2,11 +2,24 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
-from rlocs_core.interfaces import GlobalDescriptor, LocalFeature, Matcher, PoseSolver
-from rlocs_core.recipe import COMPONENT_KINDS, Recipe, build_component
+from rlocs_core.interfaces import (
+    GlobalDescriptor,
+    LocalFeature,
+    Matcher,
+    ObservationFilter,
+    PoseSolver,
+    Segmenter,
+)
+from rlocs_core.recipe import (
+    COMPONENT_KINDS,
+    FILTER_KIND,
+    Recipe,
+    build_component,
+    build_filters,
+)
 from rlocs_core.registry import Registry, default_registry
 
 
@@ -17,6 +30,8 @@ class Components:
     global_descriptor: GlobalDescriptor
     pose_solver: PoseSolver
     identities: dict[str, dict[str, Any]]
+    segmenter: Segmenter | None = None
+    observation_filters: list[ObservationFilter] = field(default_factory=list)
 
     @classmethod
     def from_recipe(cls, recipe: Recipe, registry: Registry | None = None) -> Components:
@@ -27,5 +42,10 @@ class Components:
             )
             for stage, component in recipe.components().items()
         }
+        identities.update({
+            where: registry.get(FILTER_KIND, component.plugin).identity(component.params)
+            for where, component in recipe.filters()
+        })
         built = {stage: build_component(recipe, stage, registry) for stage in COMPONENT_KINDS}
-        return cls(identities=identities, **built)
+        return cls(identities=identities, observation_filters=build_filters(recipe, registry),
+                   **built)

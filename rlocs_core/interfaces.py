@@ -75,6 +75,14 @@ class GlobalDescriptor(Plugin):
     def describe(self, image: np.ndarray) -> np.ndarray:
         """(D,) float32, L2-normalised, for an RGB uint8 image."""
 
+    def describe_named(self, name: str, image: np.ndarray) -> np.ndarray:
+        """The descriptor of image ``name`` (its record name in the session).
+
+        The core always calls this. Descriptors computed from pixels need not override it;
+        descriptors looked up by name (precomputed elsewhere) override it instead.
+        """
+        return self.describe(image)
+
 
 class Segmenter(Plugin):
     """Per-pixel semantic labels."""
@@ -101,24 +109,41 @@ class PoseSolver(Plugin):
 
 @dataclass
 class FilterContext:
-    """What an observation filter may look at for one query."""
+    """What an observation filter may look at for one query.
+
+    For a ``points`` filter, ``points3d`` and ``point_attributes`` are map points and
+    ``keypoints``/``query_labels`` are None. For a ``matches`` filter, row i is one 2D-3D
+    match: keypoint ``keypoints[i]`` (with label ``query_labels[i]`` when the recipe has a
+    Segmenter) and point ``points3d[i]`` with its attributes. ``cam_from_world`` is None
+    before a pose exists (Module III's semantic check).
+    """
 
     camera: Camera
-    cam_from_world: Pose
+    cam_from_world: Pose | None
     points3d: np.ndarray
     point_attributes: dict[str, np.ndarray] = field(default_factory=dict)
     keypoints: np.ndarray | None = None
     query_labels: np.ndarray | None = None
+    iteration: int = 0
 
 
 class ObservationFilter(Plugin):
-    """Keeps the candidate 2D-3D matches or map points that satisfy a constraint."""
+    """Keeps the map points (``applies_to = "points"``) or the 2D-3D matches
+    (``applies_to = "matches"``) that satisfy a constraint.
+
+    ``needs_pose`` filters run only once a pose exists (Module IV); the others also run in
+    Module III's per-candidate check. ``required_attributes`` name the per-point map
+    attributes the filter reads; localizing with a map that lacks one is an error.
+    """
 
     kind = "observation_filter"
+    applies_to: ClassVar[str] = "matches"
+    needs_pose: ClassVar[bool] = True
+    required_attributes: ClassVar[tuple[str, ...]] = ()
 
     @abstractmethod
     def select(self, context: FilterContext) -> np.ndarray:
-        """Boolean mask over ``context.points3d``."""
+        """Boolean mask over the rows of ``context.points3d``."""
 
 
 PLUGIN_KINDS: dict[str, type[Plugin]] = {

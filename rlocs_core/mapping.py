@@ -61,10 +61,10 @@ def build_map(
     descriptor = components.global_descriptor
     if descriptor.requires_fit:
         descriptor.fit(_images_of(session))
-    global_descriptors = np.stack(
-        list(executor.map(lambda image: descriptor.describe(read_image(image.path)),
-                          session.images, "global descriptors"))
-    ).astype(np.float32)
+    global_descriptors = np.stack(list(executor.map(
+        lambda image: descriptor.describe_named(image.name, read_image(image.path)),
+        session.images, "global descriptors",
+    ))).astype(np.float32)
     seconds["global_descriptors"] = time.perf_counter() - start
 
     start = time.perf_counter()

@@ -11,7 +11,15 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, ValidationError
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PositiveFloat,
+    PositiveInt,
+    ValidationError,
+    model_validator,
+)
 
 from rlocs_core import __version__
 from rlocs_core.errors import PluginError, RecipeError
@@ -25,8 +33,14 @@ COMPONENT_KINDS = {
     "local_feature": "local_feature",
     "matcher": "matcher",
     "global_descriptor": "global_descriptor",
+    "segmenter": "segmenter",
     "pose_solver": "pose_solver",
 }
+# Optional stages: a recipe may leave them out (``segmenter: null``).
+OPTIONAL_STAGES = ("segmenter",)
+# The list of ObservationFilters of Module IV: recipe key and plugin kind.
+FILTERS_KEY = "observation_filters"
+FILTER_KIND = "observation_filter"
 
 
 class _Strict(BaseModel):
@@ -54,10 +68,69 @@ class MappingSettings(_Strict):
     min_triangulation_angle_deg: float = Field(1.5, ge=0.0, le=90.0)
 
 
+class ClusteringSettings(_Strict):
+    """DBSCAN over candidate poses (Module III). Distances mix metres and degrees:
+    d = sqrt((Δposition / position_scale_m)² + (Δrotation / rotation_scale_deg)²)."""
+
+    method: Literal["none", "dbscan"] = "dbscan"
+    position_scale_m: PositiveFloat = 1.0
+    rotation_scale_deg: PositiveFloat = 10.0
+    eps: PositiveFloat = Field(1.0, description="DBSCAN radius, in units of the scales")
+    min_samples: PositiveInt = Field(
+        12, description="DBSCAN core weight: inliers a neighbourhood must hold"
+    )
+
+
+class CoarseSettings(_Strict):
+    """How the initial pose is found from the retrieved candidates (Modules II-III)."""
+
+    pose: Literal["pooled", "per_candidate"] = "per_candidate"
+    clustering: ClusteringSettings = Field(default_factory=ClusteringSettings)
+    rerank: bool = True
+    min_candidate_inliers: PositiveInt = Field(
+        8, description="a candidate pose with fewer PnP inliers is not verified"
+    )
+
+    @model_validator(mode="after")
+    def _pooled_has_no_clusters(self) -> CoarseSettings:
+        if self.pose == "pooled" and (self.clustering.method != "none" or self.rerank):
+            raise ValueError(
+                "pose: pooled solves one pose for all candidates, so there is nothing to "
+                "cluster or re-rank; set clustering.method: none and rerank: false, or "
+                "pose: per_candidate"
+            )
+        return self
+
+
+class RefinementSettings(_Strict):
+    """Module IV: iterative optimisation with observation constraints."""
+
+    enabled: bool = False
+    max_iterations: PositiveInt = 4
+    point_descriptors: Literal["medoid", "all"] = "medoid"
+    ratio_threshold: float = Field(0.8, gt=0.0, le=1.0)
+    subset_fractions: list[float] = Field(
+        default_factory=lambda: [0.3, 0.5, 0.7], min_length=1,
+        description="Monte-Carlo uncertainty: PnP on these shares of the matches",
+    )
+    samples_per_fraction: PositiveInt = 2
+    position_scale_m: PositiveFloat = 0.05
+    rotation_scale_deg: PositiveFloat = 0.5
+    seed: int = 0
+
+    @model_validator(mode="after")
+    def _fractions_in_range(self) -> RefinementSettings:
+        if any(not 0.0 < f < 1.0 for f in self.subset_fractions):
+            raise ValueError(f"subset_fractions must lie in (0, 1), got {self.subset_fractions}")
+        return self
+
+
 class LocalizationSettings(_Strict):
     retrieval_top_k: PositiveInt = 3
     min_inliers: PositiveInt = 12
     match_triangulated_only: bool = True
+    coarse: CoarseSettings = Field(default_factory=CoarseSettings)
+    refinement: RefinementSettings = Field(default_factory=RefinementSettings)
 
 
 class EvaluationSettings(_Strict):
@@ -78,14 +151,22 @@ class Recipe(_Strict):
     local_feature: Component
     matcher: Component
     global_descriptor: Component
+    segmenter: Component | None = None
     pose_solver: Component
+    observation_filters: list[Component] = Field(default_factory=list)
     mapping: MappingSettings = Field(default_factory=MappingSettings)
     localization: LocalizationSettings = Field(default_factory=LocalizationSettings)
     evaluation: EvaluationSettings = Field(default_factory=EvaluationSettings)
     execution: ExecutionSettings = Field(default_factory=ExecutionSettings)
 
     def components(self) -> dict[str, Component]:
-        return {stage: getattr(self, stage) for stage in COMPONENT_KINDS}
+        """The single-plugin stages the recipe sets (optional ones left out when unset)."""
+        stages = {stage: getattr(self, stage) for stage in COMPONENT_KINDS}
+        return {stage: c for stage, c in stages.items() if c is not None}
+
+    def filters(self) -> list[tuple[str, Component]]:
+        """The observation filters in order, each with its key path for messages."""
+        return [(f"{FILTERS_KEY}[{i}]", c) for i, c in enumerate(self.observation_filters)]
 
 
 def load_recipe(
@@ -105,27 +186,44 @@ def load_recipe(
         raise RecipeError(format_validation_error(error, str(path), Recipe)) from None
     registry = registry or default_registry()
     for stage, component in recipe.components().items():
-        kind = COMPONENT_KINDS[stage]
-        try:
-            registry.get(kind, component.plugin)
-        except PluginError as error:
-            raise RecipeError(f"{path}: {stage}.plugin: {error}") from None
-        try:
-            params = registry.validate_params(
-                kind, component.plugin, component.params, f"{path}: {stage}.params"
-            )
-        except PluginError as error:
-            raise RecipeError(str(error)) from None
-        component.params = params.model_dump(mode="json")
+        _resolve_component(registry, COMPONENT_KINDS[stage], stage, component, path)
+    for where, component in recipe.filters():
+        _resolve_component(registry, FILTER_KIND, where, component, path)
     return recipe
 
 
+def _resolve_component(
+    registry: Registry, kind: str, where: str, component: Component, path: Path
+) -> None:
+    """Check the plugin exists and replace its params by the validated, complete ones."""
+    try:
+        registry.get(kind, component.plugin)
+    except PluginError as error:
+        raise RecipeError(f"{path}: {where}.plugin: {error}") from None
+    try:
+        params = registry.validate_params(
+            kind, component.plugin, component.params, f"{path}: {where}.params"
+        )
+    except PluginError as error:
+        raise RecipeError(str(error)) from None
+    component.params = params.model_dump(mode="json")
+
+
 def build_component(recipe: Recipe, stage: str, registry: Registry | None = None) -> Any:
-    """Instantiate the plugin of one stage."""
-    component = recipe.components()[stage]
+    """Instantiate the plugin of one stage (None for an optional stage left unset)."""
+    component = recipe.components().get(stage)
+    if component is None:
+        return None
     return (registry or default_registry()).create(
         COMPONENT_KINDS[stage], component.plugin, component.params, f"{stage}.params"
     )
+
+
+def build_filters(recipe: Recipe, registry: Registry | None = None) -> list[Any]:
+    """Instantiate the observation filters, in recipe order."""
+    registry = registry or default_registry()
+    return [registry.create(FILTER_KIND, c.plugin, c.params, f"{where}.params")
+            for where, c in recipe.filters()]
 
 
 def recipe_snapshot(recipe: Recipe, registry: Registry | None = None) -> dict[str, Any]:
@@ -136,6 +234,9 @@ def recipe_snapshot(recipe: Recipe, registry: Registry | None = None) -> dict[st
     for stage, component in recipe.components().items():
         info = registry.get(COMPONENT_KINDS[stage], component.plugin)
         snapshot["versions"][stage] = {"package": info.package, "version": info.version}
+    for where, component in recipe.filters():
+        info = registry.get(FILTER_KIND, component.plugin)
+        snapshot["versions"][where] = {"package": info.package, "version": info.version}
     return snapshot
 
 

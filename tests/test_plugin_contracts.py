@@ -5,8 +5,7 @@ import pytest
 from rlocs_core.registry import default_registry
 from rlocs_core.testing import check_plugin
 
-CONTRACT_KINDS = {"local_feature", "matcher", "global_descriptor", "pose_solver"}
-PLUGINS = [info for info in default_registry().all() if info.kind in CONTRACT_KINDS]
+PLUGINS = default_registry().all()
 
 
 @pytest.mark.parametrize("info", PLUGINS, ids=lambda info: f"{info.kind}:{info.name}")

@@ -8,8 +8,11 @@ from rlocs_core.testing.contracts import (
     check_global_descriptor,
     check_local_feature,
     check_matcher,
+    check_observation_filter,
     check_plugin,
     check_pose_solver,
+    check_segmenter,
+    filter_test_context,
     textured_image,
 )
 
@@ -17,7 +20,10 @@ __all__ = [
     "check_global_descriptor",
     "check_local_feature",
     "check_matcher",
+    "check_observation_filter",
     "check_plugin",
     "check_pose_solver",
+    "check_segmenter",
+    "filter_test_context",
     "textured_image",
 ]

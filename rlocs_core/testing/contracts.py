@@ -6,7 +6,16 @@ import numpy as np
 
 from rlocs_core.features import Features, Matches, PoseEstimate
 from rlocs_core.geometry import Camera, Pose, rotation_error_deg
-from rlocs_core.interfaces import GlobalDescriptor, LocalFeature, Matcher, Plugin, PoseSolver
+from rlocs_core.interfaces import (
+    FilterContext,
+    GlobalDescriptor,
+    LocalFeature,
+    Matcher,
+    ObservationFilter,
+    Plugin,
+    PoseSolver,
+    Segmenter,
+)
 
 
 def textured_image(seed: int = 0, height: int = 240, width: int = 320) -> np.ndarray:
@@ -97,6 +106,59 @@ def check_pose_solver(plugin: PoseSolver, outlier_ratio: float = 0.3) -> PoseEst
     return estimate
 
 
+def check_segmenter(plugin: Segmenter, image: np.ndarray | None = None) -> np.ndarray:
+    """Labels are (H, W) integers of the image's size, repeatable. Segmenters that read
+    labels from files pass the ``image`` their files describe."""
+    image = textured_image() if image is None else image
+    labels = plugin.segment(image)
+    assert labels.shape == image.shape[:2], f"labels {labels.shape} for image {image.shape}"
+    assert labels.dtype.kind in "iu", f"labels must be integers, got {labels.dtype}"
+    np.testing.assert_array_equal(labels, plugin.segment(image), "segmentation not repeatable")
+    return labels
+
+
+def filter_test_context(num: int = 200, seed: int = 0) -> FilterContext:
+    """Matches of a camera looking at points in front of it, with every standard attribute."""
+    rng = np.random.default_rng(seed)
+    camera = Camera("PINHOLE", 640, 480, (500.0, 500.0, 320.0, 240.0))
+    pose = Pose(np.eye(3), np.zeros(3))
+    points_cam = np.column_stack([rng.uniform(-2, 2, num), rng.uniform(-1.5, 1.5, num),
+                                  rng.uniform(2, 6, num)])
+    keypoints = camera.project(points_cam) + rng.normal(0, 1.0, (num, 2))
+    to_camera = -points_cam / np.linalg.norm(points_cam, axis=1, keepdims=True)
+    labels = rng.integers(0, 19, num)
+    attributes = {
+        "max_distance": np.linalg.norm(points_cam, axis=1) * 1.5,
+        "mean_direction": to_camera,
+        "cone_aperture_deg": np.full(num, 40.0),
+        "track_length": np.full(num, 3, np.int64),
+        "reprojection_error_px": np.full(num, 0.5),
+        "semantic_label": labels,
+        "semantic_vote_share": np.ones(num),
+    }
+    return FilterContext(camera=camera, cam_from_world=pose, points3d=points_cam,
+                         point_attributes=attributes, keypoints=keypoints.astype(np.float32),
+                         query_labels=labels.copy())
+
+
+def check_observation_filter(plugin: ObservationFilter) -> np.ndarray:
+    """A boolean mask, one per row; an agreeing context keeps most rows; empty stays empty."""
+    assert plugin.applies_to in ("points", "matches"), plugin.applies_to
+    context = filter_test_context()
+    if plugin.applies_to == "points":
+        context.keypoints = context.query_labels = None
+    mask = plugin.select(context)
+    assert mask.dtype == bool and mask.shape == (len(context.points3d),)
+    assert mask.mean() > 0.9, "a context built to satisfy every constraint must mostly pass"
+    for name in plugin.required_attributes:
+        assert name in context.point_attributes, f"unknown required attribute {name!r}"
+    empty = filter_test_context(num=0)
+    if plugin.applies_to == "points":
+        empty.keypoints = empty.query_labels = None
+    assert plugin.select(empty).shape == (0,)
+    return mask
+
+
 def check_plugin(plugin: Plugin) -> None:
     """Run the contract of the plugin's kind."""
     if isinstance(plugin, LocalFeature):
@@ -110,5 +172,9 @@ def check_plugin(plugin: Plugin) -> None:
         check_global_descriptor(plugin)
     elif isinstance(plugin, PoseSolver):
         check_pose_solver(plugin)
+    elif isinstance(plugin, Segmenter):
+        check_segmenter(plugin)
+    elif isinstance(plugin, ObservationFilter):
+        check_observation_filter(plugin)
     else:
         raise TypeError(f"no contract for plugins of kind {plugin.kind!r} yet")
