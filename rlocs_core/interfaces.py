@@ -94,6 +94,11 @@ class Segmenter(Plugin):
     def segment(self, image: np.ndarray) -> np.ndarray:
         """(H, W) integer labels in ``label_space`` for an RGB uint8 (H, W, 3) image."""
 
+    def segment_named(self, name: str, image: np.ndarray) -> np.ndarray:
+        """The labels of image ``name`` (its record name in the session). The core always
+        calls this; segmenters that read labels shipped with a dataset override it."""
+        return self.segment(image)
+
 
 class PoseSolver(Plugin):
     """Absolute pose from 2D-3D correspondences."""
