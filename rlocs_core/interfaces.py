@@ -60,6 +60,10 @@ class GlobalDescriptor(Plugin):
 
     kind = "global_descriptor"
     requires_fit: ClassVar[bool] = False
+    #: False for descriptors looked up by image name (computed elsewhere, read from files):
+    #: such a plugin overrides ``describe_named`` and cannot ``describe`` bare pixels, so its
+    #: contract is ``rlocs_core.testing.check_named_global_descriptor``.
+    describes_pixels: ClassVar[bool] = True
 
     def fit(self, images: Iterable[np.ndarray]) -> None:
         """Learn state (codebooks, whitening) from mapping images. Stateless plugins skip it."""

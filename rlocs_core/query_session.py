@@ -44,9 +44,10 @@ class LocalizationRun:
         return sum(r.seconds["total"] for r in self.results) / max(len(self.results), 1)
 
     def stage_seconds(self) -> dict[str, float]:
-        """Mean seconds per query of each stage."""
-        stages = self.results[0].seconds.keys() if self.results else []
-        return {s: sum(r.seconds[s] for r in self.results) / len(self.results) for s in stages}
+        """Mean seconds per query of each stage (0 for a query that skipped it)."""
+        stages = list(dict.fromkeys(s for r in self.results for s in r.seconds))
+        return {s: sum(r.seconds.get(s, 0.0) for r in self.results) / len(self.results)
+                for s in stages}
 
 
 def localize_session(

@@ -3,7 +3,13 @@
 from rlocs_core.hookspecs import hookimpl
 from rlocs_plugins.densevlad import DenseVLAD
 from rlocs_plugins.mnn_matcher import MutualNearestNeighbourMatcher
+from rlocs_plugins.observation_filters import (
+    ReprojectionFilter,
+    SemanticConsistencyFilter,
+    VisibilityConeFilter,
+)
 from rlocs_plugins.opencv_pnp import OpenCVPnPSolver
+from rlocs_plugins.precomputed import PrecomputedGlobalDescriptor
 from rlocs_plugins.pycolmap_pnp import PycolmapPoseSolver
 from rlocs_plugins.sift import OpenCVSift
 
@@ -11,4 +17,5 @@ from rlocs_plugins.sift import OpenCVSift
 @hookimpl
 def rlocs_plugin_classes() -> list[type]:
     return [OpenCVSift, MutualNearestNeighbourMatcher, DenseVLAD, PycolmapPoseSolver,
-            OpenCVPnPSolver]
+            OpenCVPnPSolver, PrecomputedGlobalDescriptor, VisibilityConeFilter,
+            SemanticConsistencyFilter, ReprojectionFilter]

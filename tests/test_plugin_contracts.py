@@ -10,4 +10,7 @@ PLUGINS = default_registry().all()
 
 @pytest.mark.parametrize("info", PLUGINS, ids=lambda info: f"{info.kind}:{info.name}")
 def test_plugin_meets_its_contract(info):
+    if not getattr(info.cls, "describes_pixels", True):
+        pytest.skip("looks descriptors up by image name: its contract needs data, so "
+                    "tests/test_precomputed.py runs check_named_global_descriptor on it")
     check_plugin(info.cls())

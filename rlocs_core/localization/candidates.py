@@ -1,0 +1,74 @@
+"""Modules II-III, per candidate: retrieval, 2D-2D matching, semantic check, 2D-3D, FM-PnP."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rlocs_core.features import Features
+from rlocs_core.interfaces import Matcher, ObservationFilter, PoseSolver
+from rlocs_core.localization.filtering import filter_matches
+from rlocs_core.localization.query import Query
+from rlocs_core.localization.records import Candidate, Correspondences, PoseFit
+from rlocs_core.scene_map import SceneMap
+
+
+def retrieve(descriptor: np.ndarray, scene_map: SceneMap, k: int) -> list[Candidate]:
+    """The k map images most similar to the query descriptor, best first.
+
+    Ties are broken by map order (a stable sort), so retrieval is reproducible.
+    """
+    similarity = scene_map.global_descriptors @ descriptor
+    order = np.argsort(-similarity, kind="stable")[: min(k, len(similarity))]
+    return [Candidate(scene_map.images[i].name, rank, float(similarity[i]))
+            for rank, i in enumerate(order)]
+
+
+class CandidateMatcher:
+    """2D-2D matches of the query with a map image, turned into 2D-3D through its tracks."""
+
+    def __init__(self, scene_map: SceneMap, matcher: Matcher, triangulated_only: bool) -> None:
+        self.map = scene_map
+        self.matcher = matcher
+        # Per map image: the keypoints to match and the 3D point of each (-1: none).
+        self._targets: dict[str, tuple[Features, np.ndarray]] = {}
+        for image in scene_map.images:
+            ids = scene_map.point_ids[image.name]
+            features = scene_map.features[image.name]
+            if triangulated_only:
+                keep = np.flatnonzero(ids >= 0)
+                features, ids = features.subset(keep), ids[keep]
+            self._targets[image.name] = (features, ids)
+
+    def match(self, query: Query, candidate: Candidate,
+              filters: list[ObservationFilter]) -> None:
+        """Fill the candidate's 2D-3D correspondences (after the pose-free filters)."""
+        features, ids = self._targets[candidate.name]
+        matches = self.matcher.match(query.features, features)
+        points = ids[matches.indices[:, 1]]
+        triangulated = points >= 0
+        found = Correspondences(matches.indices[triangulated, 0].astype(np.int64),
+                                points[triangulated].astype(np.int64))
+        kept = filter_matches(filters, query, found, self.map, pose=None)
+        candidate.num_matches = len(found)
+        candidate.num_semantic_rejected = len(found) - len(kept)
+        candidate.correspondences = kept
+
+
+def solve(solver: PoseSolver, query: Query, matches: Correspondences,
+          scene_map: SceneMap) -> PoseFit | None:
+    """The PoseSolver on 2D-3D correspondences, its answer kept with them."""
+    if len(matches) == 0:
+        return None
+    estimate = solver.solve(query.points2d(matches.keypoints), scene_map.points3d[matches.points],
+                            query.camera)
+    if estimate is None:
+        return None
+    return PoseFit(estimate.cam_from_world, matches, estimate.inlier_mask)
+
+
+def solve_candidates(candidates: list[Candidate], solver: PoseSolver, query: Query,
+                     scene_map: SceneMap, min_inliers: int) -> None:
+    """FM-PnP: one pose per candidate; it is verified with at least ``min_inliers``."""
+    for candidate in candidates:
+        candidate.fit = solve(solver, query, candidate.correspondences, scene_map)
+        candidate.verified = candidate.num_inliers >= min_inliers

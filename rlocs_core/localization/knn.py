@@ -1,0 +1,38 @@
+"""Direct 2D-3D matching: each query descriptor against map-point descriptors, with
+Lowe's ratio test between the two nearest distinct points."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from rlocs_core.localization.records import Correspondences
+
+# With several descriptors per point, the second-nearest distinct point is looked for
+# among this many neighbours; if all are the same point the match is unambiguous.
+NEIGHBOURS_FOR_ALL = 8
+
+
+def knn_match(query_descriptors: np.ndarray, descriptors: np.ndarray, point_of: np.ndarray,
+              ratio_threshold: float) -> Correspondences:
+    """Query keypoint i matches the point of its nearest descriptor if d1 < ratio · d2,
+    d2 being the distance to the nearest descriptor of another point."""
+    if len(query_descriptors) == 0 or len(descriptors) == 0:
+        return Correspondences.empty()
+    q = torch.from_numpy(np.ascontiguousarray(query_descriptors, dtype=np.float32))
+    d = torch.from_numpy(np.ascontiguousarray(descriptors, dtype=np.float32))
+    norm_q, norm_d = (q * q).sum(1), (d * d).sum(1)
+    # Rank by 2qd - |d|² (|q|² is constant per row): one matrix product.
+    scores = torch.addmm(-norm_d[None], q, d.T, alpha=2.0)
+    repeated_points = len(np.unique(point_of)) < len(point_of)
+    k = min(NEIGHBOURS_FOR_ALL if repeated_points else 2, len(descriptors))
+    best, nearest = scores.topk(k, dim=1)
+    distances = (norm_q[:, None] - best).clamp(min=0.0).sqrt().numpy()
+    points = point_of[nearest.numpy()]
+    other = points != points[:, :1]
+    has_other = other.any(axis=1)
+    second = np.where(has_other, distances[np.arange(len(points)), other.argmax(axis=1)], np.inf)
+    keep = distances[:, 0] < ratio_threshold * second if ratio_threshold < 1.0 else \
+        np.ones(len(points), bool)
+    rows = np.flatnonzero(keep)
+    return Correspondences(rows.astype(np.int64), points[rows, 0].astype(np.int64))

@@ -1,0 +1,139 @@
+"""One query through Modules II-IV: features → retrieval → per-candidate matching →
+coarse pose (pooled, or FM-PnP + DBSCAN + re-rank) → optional refinement."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import TypeVar
+
+import numpy as np
+
+from rlocs_core.components import Components
+from rlocs_core.errors import InputError
+from rlocs_core.geometry import Camera
+from rlocs_core.images import read_image
+from rlocs_core.localization.candidates import CandidateMatcher, retrieve
+from rlocs_core.localization.coarse import coarse_pose
+from rlocs_core.localization.query import Query, labels_at
+from rlocs_core.localization.records import PoseFit, QueryResult
+from rlocs_core.localization.refinement import Refiner
+from rlocs_core.point_attributes import SEMANTIC_LABEL
+from rlocs_core.recipe import Recipe
+from rlocs_core.registry import Registry
+from rlocs_core.scene_map import SceneMap
+from rlocs_core.sessions import SessionImage
+
+# What must agree between the map and the recipe for their features to be comparable.
+_FEATURE_STAGES = ("local_feature", "global_descriptor")
+T = TypeVar("T")
+
+
+def check_map_compatible(scene_map: SceneMap, components: Components) -> None:
+    """A map can only be queried with the features it was built with, and filters need
+    the per-point attributes they read."""
+    for stage in _FEATURE_STAGES:
+        built = scene_map.manifest[stage]
+        wanted = components.identities[stage]
+        if (built["plugin"], built["params"]) != (wanted["plugin"], wanted["params"]):
+            raise InputError(
+                f"the map was built with {stage} {built['plugin']} {built['params']}, "
+                f"but the recipe asks for {wanted['plugin']} {wanted['params']}; "
+                "localize with the recipe that built the map (saved in its rlocs/recipe.yaml) "
+                "or rebuild the map with this recipe"
+            )
+    for index, observation_filter in enumerate(components.observation_filters):
+        _check_filter(scene_map, components, f"observation_filters[{index}]", observation_filter)
+
+
+def _check_filter(scene_map: SceneMap, components: Components, where: str,
+                  observation_filter) -> None:
+    for attribute in observation_filter.required_attributes:
+        if attribute not in scene_map.point_attributes:
+            hint = (" it was built without a segmenter: rebuild it with a recipe that has "
+                    "`segmenter:`" if attribute == SEMANTIC_LABEL else " rebuild it")
+            raise InputError(
+                f"{where} ({observation_filter.name}) needs the per-point attribute "
+                f"{attribute!r}, which the map does not have;{hint}"
+            )
+    if SEMANTIC_LABEL in observation_filter.required_attributes and components.segmenter is None:
+        raise InputError(f"{where} ({observation_filter.name}) compares query labels with map "
+                         "labels, but the recipe has no `segmenter:` to label the query")
+
+
+class Localizer:
+    """Localizes query images against one map with one recipe's components."""
+
+    def __init__(self, scene_map: SceneMap, recipe: Recipe, registry: Registry | None = None):
+        self.map = scene_map
+        self.settings = recipe.localization
+        self.components = Components.from_recipe(recipe, registry)
+        check_map_compatible(scene_map, self.components)
+        self.components.global_descriptor.load_state(scene_map.global_state)
+        self.candidate_matcher = CandidateMatcher(scene_map, self.components.matcher,
+                                                  self.settings.match_triangulated_only)
+        self.refiner = (Refiner(scene_map, self.settings.refinement,
+                                self.components.observation_filters,
+                                self.components.pose_solver, self.settings.min_inliers)
+                        if self.settings.refinement.enabled else None)
+
+    def localize_file(self, image: SessionImage) -> QueryResult:
+        """Localize an image on disk; ``seconds`` covers reading the file too."""
+        start = time.perf_counter()
+        pixels = read_image(image.path)
+        read_seconds = time.perf_counter() - start
+        result = self.localize(image.name, pixels, image.camera)
+        result.seconds = {"read": read_seconds, **result.seconds,
+                          "total": time.perf_counter() - start}
+        return result
+
+    def localize(self, name: str, pixels: np.ndarray, camera: Camera) -> QueryResult:
+        """Localize an RGB uint8 image taken with ``camera``."""
+        seconds: dict[str, float] = {}
+
+        def timed(stage: str, step: Callable[[], T]) -> T:
+            clock = time.perf_counter()
+            value = step()
+            seconds[stage] = seconds.get(stage, 0.0) + time.perf_counter() - clock
+            return value
+
+        query = timed("extraction", lambda: self._query(name, pixels, camera, timed))
+        descriptor = timed("retrieval", lambda: self.components.global_descriptor.describe_named(
+            name, pixels))
+        candidates = timed("retrieval", lambda: retrieve(descriptor, self.map,
+                                                         self.settings.retrieval_top_k))
+        for candidate in candidates:
+            timed("matching", lambda c=candidate: self.candidate_matcher.match(
+                query, c, self.components.observation_filters))
+        coarse = timed("pose", lambda: coarse_pose(query, candidates, self.settings.coarse,
+                                                   self.components.pose_solver, self.map))
+        result = QueryResult(name, None, coarse.failure, candidates, coarse.reranked,
+                             coarse.winning_cluster, seconds=seconds)
+        if coarse.fit is not None:
+            self._finish(result, query, coarse.fit, timed)
+        return result
+
+    def _query(self, name: str, pixels: np.ndarray, camera: Camera, timed) -> Query:
+        features = self.components.local_feature.extract(pixels)
+        labels = None
+        segmenter = self.components.segmenter
+        if segmenter is not None:
+            label_map = timed("segmentation", lambda: segmenter.segment_named(name, pixels))
+            labels = labels_at(label_map, features.keypoints)
+        return Query(name, features, camera, labels)
+
+    def _finish(self, result: QueryResult, query: Query, fit: PoseFit, timed) -> None:
+        """Refine the coarse pose if the recipe says so, then accept it or say why not."""
+        result.coarse_cam_from_world = fit.cam_from_world
+        if self.refiner is not None and fit.num_inliers >= self.settings.min_inliers:
+            outcome = timed("refinement", lambda: self.refiner.refine(query, fit))
+            fit = outcome.fit
+            result.refinement = outcome.iterations
+            result.coarse_uncertainty = outcome.start_uncertainty
+            result.uncertainty = outcome.uncertainty
+        result.num_correspondences = len(fit.correspondences)
+        result.num_inliers = fit.num_inliers
+        if fit.num_inliers >= self.settings.min_inliers:
+            result.cam_from_world = fit.cam_from_world
+        else:
+            result.failure = "too_few_inliers"

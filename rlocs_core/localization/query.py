@@ -1,0 +1,36 @@
+"""The query as the localization steps see it: features, camera and keypoint labels."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rlocs_core.features import Features
+from rlocs_core.geometry import Camera
+
+
+@dataclass(frozen=True)
+class Query:
+    """One query image reduced to what matching and pose solving need.
+
+    ``keypoint_labels`` (N,) are the Segmenter's labels under each keypoint, or None when
+    the recipe has no Segmenter.
+    """
+
+    name: str
+    features: Features
+    camera: Camera
+    keypoint_labels: np.ndarray | None = None
+
+    def points2d(self, keypoint_indices: np.ndarray) -> np.ndarray:
+        return self.features.keypoints[keypoint_indices].astype(np.float64)
+
+
+def labels_at(labels: np.ndarray, keypoints: np.ndarray) -> np.ndarray:
+    """Sample a (H, W) label map under keypoints in COLMAP pixels (pixel (r, c) spans
+    [c, c+1) x [r, r+1))."""
+    height, width = labels.shape
+    cols = np.clip(np.floor(keypoints[:, 0]).astype(np.int64), 0, width - 1)
+    rows = np.clip(np.floor(keypoints[:, 1]).astype(np.int64), 0, height - 1)
+    return labels[rows, cols]

@@ -1,0 +1,198 @@
+"""The plain data that the localization steps hand to each other and to ``queries.json``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from rlocs_core.geometry import Pose
+
+
+@dataclass(frozen=True)
+class Correspondences:
+    """2D-3D matches: query keypoint ``keypoints[i]`` sees map point ``points[i]``."""
+
+    keypoints: np.ndarray
+    points: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.keypoints)
+
+    @classmethod
+    def empty(cls) -> Correspondences:
+        return cls(np.zeros(0, np.int64), np.zeros(0, np.int64))
+
+    def subset(self, mask_or_indices: np.ndarray) -> Correspondences:
+        return Correspondences(self.keypoints[mask_or_indices], self.points[mask_or_indices])
+
+    @classmethod
+    def pooled(cls, parts: list[Correspondences]) -> Correspondences:
+        """The union of several sets; a (keypoint, point) pair found twice counts once."""
+        if not parts:
+            return cls.empty()
+        pairs = np.stack([np.concatenate([p.keypoints for p in parts]),
+                          np.concatenate([p.points for p in parts])], axis=1)
+        pairs = np.unique(pairs, axis=0) if len(pairs) else pairs.reshape(0, 2)
+        return cls(pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64))
+
+
+@dataclass
+class PoseFit:
+    """A PoseSolver's answer on given correspondences, kept with them."""
+
+    cam_from_world: Pose
+    correspondences: Correspondences
+    inlier_mask: np.ndarray
+
+    @property
+    def num_inliers(self) -> int:
+        return int(np.count_nonzero(self.inlier_mask))
+
+    @property
+    def inliers(self) -> Correspondences:
+        return self.correspondences.subset(self.inlier_mask)
+
+
+@dataclass
+class Candidate:
+    """One retrieved map image and what FM-PnP made of it (Module III)."""
+
+    name: str
+    rank: int
+    similarity: float
+    num_matches: int = 0
+    num_semantic_rejected: int = 0
+    correspondences: Correspondences = field(default_factory=Correspondences.empty)
+    fit: PoseFit | None = None
+    verified: bool = False
+    cluster: int = -1  # -1: in no cluster (noise, unverified, or clustering off)
+
+    @property
+    def num_inliers(self) -> int:
+        return self.fit.num_inliers if self.fit is not None else 0
+
+    def to_json(self) -> dict[str, Any]:
+        pose = self.fit.cam_from_world if self.fit is not None else None
+        return {
+            "name": self.name,
+            "rank": self.rank,
+            "similarity": self.similarity,
+            "num_matches": self.num_matches,
+            "num_semantic_rejected": self.num_semantic_rejected,
+            "num_correspondences": len(self.correspondences),
+            "num_inliers": self.num_inliers,
+            "verified": self.verified,
+            "cluster": self.cluster,
+            **pose_json(pose),
+        }
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """Monte-Carlo spread of sub-poses around a pose (Module IV's convergence measure)."""
+
+    position_m: float
+    rotation_deg: float
+    score: float  # position / scale + rotation / scale: what must shrink
+    num_subposes: int
+
+    def to_json(self) -> dict[str, Any]:
+        finite = np.isfinite(self.score)
+        return {
+            "position_m": self.position_m if finite else None,
+            "rotation_deg": self.rotation_deg if finite else None,
+            "score": self.score if finite else None,
+            "num_subposes": self.num_subposes,
+        }
+
+
+@dataclass
+class Iteration:
+    """One pass of Module IV."""
+
+    index: int
+    num_points_selected: int
+    num_matches: int
+    num_filtered: int
+    num_inliers: int
+    uncertainty: Uncertainty | None
+    accepted: bool
+    seconds: float
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "index": self.index,
+            "num_points_selected": self.num_points_selected,
+            "num_matches": self.num_matches,
+            "num_after_filters": self.num_filtered,
+            "num_inliers": self.num_inliers,
+            "uncertainty": None if self.uncertainty is None else self.uncertainty.to_json(),
+            "accepted": self.accepted,
+            "seconds": self.seconds,
+        }
+
+
+@dataclass
+class QueryResult:
+    """The answer for one query, with what a user needs to understand it.
+
+    ``failure`` says why a query is not localized: ``no_features``, ``no_matches``,
+    ``no_candidate_pose`` (no candidate verified), ``all_candidates_noise`` (DBSCAN
+    clustered none), ``no_pose`` (the final PnP failed) or ``too_few_inliers``.
+    """
+
+    name: str
+    cam_from_world: Pose | None
+    failure: str | None = None
+    candidates: list[Candidate] = field(default_factory=list)
+    reranked: list[str] = field(default_factory=list)
+    winning_cluster: int | None = None
+    num_correspondences: int = 0
+    num_inliers: int = 0
+    coarse_cam_from_world: Pose | None = None
+    refinement: list[Iteration] = field(default_factory=list)
+    coarse_uncertainty: Uncertainty | None = None
+    uncertainty: Uncertainty | None = None
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def localized(self) -> bool:
+        return self.cam_from_world is not None
+
+    @property
+    def retrieved(self) -> list[str]:
+        return [c.name for c in self.candidates]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "localized": self.localized,
+            "failure": self.failure,
+            **pose_json(self.cam_from_world),
+            "retrieved": self.retrieved,
+            "reranked": self.reranked,
+            "matches_per_candidate": {c.name: c.num_matches for c in self.candidates},
+            "candidates": [c.to_json() for c in self.candidates],
+            "winning_cluster": self.winning_cluster,
+            "num_correspondences": self.num_correspondences,
+            "num_inliers": self.num_inliers,
+            "coarse": pose_json(self.coarse_cam_from_world),
+            "refinement": [i.to_json() for i in self.refinement],
+            "coarse_uncertainty": _optional_json(self.coarse_uncertainty),
+            "uncertainty": _optional_json(self.uncertainty),
+            "seconds": self.seconds,
+        }
+
+
+def pose_json(pose: Pose | None) -> dict[str, Any]:
+    """A pose as JSON fields: quaternion (w, x, y, z), translation, camera centre."""
+    if pose is None:
+        return {"qvec_wxyz": None, "tvec": None, "center": None}
+    return {"qvec_wxyz": pose.quaternion.tolist(), "tvec": pose.translation.tolist(),
+            "center": pose.center.tolist()}
+
+
+def _optional_json(value: Uncertainty | None) -> dict[str, Any] | None:
+    return None if value is None else value.to_json()

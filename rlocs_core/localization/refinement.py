@@ -1,0 +1,79 @@
+"""Module IV: iterative pose optimisation with observation constraints.
+
+From the coarse pose, repeat: select the map points visible from the current pose (in the
+image and inside the ``points`` filters, e.g. visibility cones) → KNN 2D-3D matching
+against them → the ``matches`` filters (semantic, reprojection) → PoseSolver → Monte-Carlo
+uncertainty. A pose is kept only while the uncertainty shrinks; the best one is returned.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from rlocs_core.geometry import Pose
+from rlocs_core.interfaces import ObservationFilter, PoseSolver
+from rlocs_core.localization.candidates import solve
+from rlocs_core.localization.filtering import filter_matches, in_view, select_points
+from rlocs_core.localization.knn import knn_match
+from rlocs_core.localization.query import Query
+from rlocs_core.localization.records import Iteration, PoseFit, Uncertainty
+from rlocs_core.localization.uncertainty import pose_uncertainty
+from rlocs_core.recipe import RefinementSettings
+from rlocs_core.scene_map import SceneMap
+
+
+@dataclass
+class RefinementOutcome:
+    fit: PoseFit
+    start_uncertainty: Uncertainty
+    uncertainty: Uncertainty
+    iterations: list[Iteration]
+
+
+class Refiner:
+    """Runs Module IV for one map and recipe; the point descriptors are indexed once."""
+
+    def __init__(self, scene_map: SceneMap, settings: RefinementSettings,
+                 filters: list[ObservationFilter], solver: PoseSolver, min_inliers: int) -> None:
+        self.map = scene_map
+        self.settings = settings
+        self.filters = filters
+        self.solver = solver
+        self.min_inliers = min_inliers
+        self.descriptors, self.point_of = scene_map.point_descriptors(settings.point_descriptors)
+
+    def refine(self, query: Query, start: PoseFit) -> RefinementOutcome:
+        rng = np.random.default_rng(self.settings.seed)
+        start_uncertainty = pose_uncertainty(start, query, self.solver, self.map,
+                                             self.settings, rng)
+        best, best_uncertainty, iterations = start, start_uncertainty, []
+        for index in range(1, self.settings.max_iterations + 1):
+            clock = time.perf_counter()
+            fit, selected, matched, filtered = self._iterate(query, best.cam_from_world, index)
+            usable = fit is not None and fit.num_inliers >= self.min_inliers
+            uncertainty = (pose_uncertainty(fit, query, self.solver, self.map, self.settings,
+                                            rng) if usable else None)
+            accepted = uncertainty is not None and uncertainty.score < best_uncertainty.score
+            iterations.append(Iteration(index, selected, matched, filtered,
+                                        fit.num_inliers if fit else 0, uncertainty, accepted,
+                                        time.perf_counter() - clock))
+            if not accepted:
+                break
+            best, best_uncertainty = fit, uncertainty
+        return RefinementOutcome(best, start_uncertainty, best_uncertainty, iterations)
+
+    def _iterate(self, query: Query, pose: Pose,
+                 index: int) -> tuple[PoseFit | None, int, int, int]:
+        """One pass: (fit, points selected, KNN matches, matches after filters)."""
+        visible = np.flatnonzero(in_view(query, pose, self.map.points3d))
+        selected = select_points(self.filters, query, visible, self.map, pose, index)
+        chosen = np.zeros(len(self.map.points3d), bool)
+        chosen[selected] = True
+        rows = np.flatnonzero(chosen[self.point_of])
+        matches = knn_match(query.features.descriptors, self.descriptors[rows],
+                            self.point_of[rows], self.settings.ratio_threshold)
+        kept = filter_matches(self.filters, query, matches, self.map, pose, index)
+        return solve(self.solver, query, kept, self.map), len(selected), len(matches), len(kept)

@@ -1,0 +1,44 @@
+"""Monte-Carlo pose uncertainty (paper Sec. III-C): PnP on random subsets of the matches,
+and the spread of those sub-poses around the current pose."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rlocs_core.geometry import position_error, rotation_error_deg
+from rlocs_core.interfaces import PoseSolver
+from rlocs_core.localization.candidates import solve
+from rlocs_core.localization.query import Query
+from rlocs_core.localization.records import PoseFit, Uncertainty
+from rlocs_core.recipe import RefinementSettings
+from rlocs_core.scene_map import SceneMap
+
+MIN_SUBSET = 6
+
+
+def pose_uncertainty(fit: PoseFit, query: Query, solver: PoseSolver, scene_map: SceneMap,
+                     settings: RefinementSettings, rng: np.random.Generator) -> Uncertainty:
+    """RMS position and rotation deviation of the sub-poses from ``fit``'s pose.
+
+    Subsets are drawn from the fit's inliers: the outliers are what RANSAC already
+    rejected, and the spread should measure how well the supporting matches pin the pose.
+    """
+    inliers = fit.inliers
+    positions, rotations = [], []
+    for fraction in settings.subset_fractions:
+        size = round(fraction * len(inliers))
+        if size < MIN_SUBSET:
+            continue
+        for _ in range(settings.samples_per_fraction):
+            chosen = rng.choice(len(inliers), size, replace=False)
+            sub = solve(solver, query, inliers.subset(chosen), scene_map)
+            if sub is None:
+                continue
+            positions.append(position_error(sub.cam_from_world, fit.cam_from_world))
+            rotations.append(rotation_error_deg(sub.cam_from_world, fit.cam_from_world))
+    if not positions:
+        return Uncertainty(float("inf"), float("inf"), float("inf"), 0)
+    position = float(np.sqrt(np.mean(np.square(positions))))
+    rotation = float(np.sqrt(np.mean(np.square(rotations))))
+    score = position / settings.position_scale_m + rotation / settings.rotation_scale_deg
+    return Uncertainty(position, rotation, score, len(positions))
