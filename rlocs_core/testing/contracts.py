@@ -85,6 +85,27 @@ def check_global_descriptor(plugin: GlobalDescriptor) -> None:
         np.testing.assert_allclose(fresh.describe(images[1]), vectors[1], atol=1e-5)
 
 
+def check_named_global_descriptor(plugin: GlobalDescriptor, names: list[str]) -> np.ndarray:
+    """The contract of a descriptor looked up by image name (``describes_pixels = False``):
+    for ``names`` it holds, (D,) float32 unit vectors of one D, repeatable, and independent
+    of the pixels passed along. Returns the (len(names), D) vectors."""
+    assert not plugin.describes_pixels, "pixel descriptors run check_global_descriptor"
+    assert type(plugin).describe_named is not GlobalDescriptor.describe_named, (
+        "a descriptor looked up by name must override describe_named"
+    )
+    assert names, "give the names of a few images the plugin holds"
+    image, other = textured_image(0), textured_image(1)
+    vectors = [plugin.describe_named(name, image) for name in names]
+    for name, vector in zip(names, vectors, strict=True):
+        assert vector.dtype == np.float32 and vector.ndim == 1, (
+            f"{name}: got {vector.dtype} {vector.shape}, want (D,) float32")
+        assert vector.shape == vectors[0].shape, f"{name}: every name needs one dimension D"
+        np.testing.assert_allclose(np.linalg.norm(vector), 1.0, atol=1e-4, err_msg=name)
+        np.testing.assert_array_equal(plugin.describe_named(name, other), vector,
+                                      f"{name}: a name's descriptor must not depend on pixels")
+    return np.stack(vectors)
+
+
 def check_pose_solver(plugin: PoseSolver, outlier_ratio: float = 0.3) -> PoseEstimate:
     rng = np.random.default_rng(0)
     camera = Camera("PINHOLE", 640, 480, (500.0, 500.0, 320.0, 240.0))
@@ -126,7 +147,7 @@ def filter_test_context(num: int = 200, seed: int = 0) -> FilterContext:
                                   rng.uniform(2, 6, num)])
     keypoints = camera.project(points_cam) + rng.normal(0, 1.0, (num, 2))
     to_camera = -points_cam / np.linalg.norm(points_cam, axis=1, keepdims=True)
-    labels = rng.integers(0, 19, num)
+    labels = rng.integers(0, 11, num)  # static Cityscapes classes: road .. sky
     attributes = {
         "max_distance": np.linalg.norm(points_cam, axis=1) * 1.5,
         "mean_direction": to_camera,
@@ -168,6 +189,12 @@ def check_plugin(plugin: Plugin) -> None:
 
         sift = default_registry().create("local_feature", "sift", {})
         check_matcher(plugin, check_local_feature(sift))
+    elif isinstance(plugin, GlobalDescriptor) and not plugin.describes_pixels:
+        raise TypeError(
+            f"global_descriptor {plugin.name!r} looks descriptors up by image name "
+            "(describes_pixels = False), so its contract needs names it holds: call "
+            "rlocs_core.testing.check_named_global_descriptor(plugin, names)"
+        )
     elif isinstance(plugin, GlobalDescriptor):
         check_global_descriptor(plugin)
     elif isinstance(plugin, PoseSolver):
