@@ -1,13 +1,15 @@
 """Module I: a map from a mapping session with known poses.
 
 features → image pairs → matches → epipolar check with the known poses → triangulation →
-observation constraints → map directory (written atomically).
+(labels of the triangulated keypoints, with a segmenter) → per-point attributes → map
+directory (written atomically). ``build_map`` runs one function per step.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,15 +21,18 @@ from rlocs_core.components import Components
 from rlocs_core.errors import InputError
 from rlocs_core.executor import Executor
 from rlocs_core.extraction import extract_features
+from rlocs_core.features import Features, Matches
 from rlocs_core.images import read_image
-from rlocs_core.observation_constraints import visibility_cones
+from rlocs_core.interfaces import GlobalDescriptor, Matcher, Segmenter
+from rlocs_core.observation_constraints import point_attributes, sample_labels
 from rlocs_core.outputs import atomic_directory
+from rlocs_core.point_attributes import TRACK_LENGTH
 from rlocs_core.recipe import Recipe, recipe_snapshot, snapshot_to_yaml
 from rlocs_core.registry import Registry, default_registry
 from rlocs_core.retrieval import pose_proximity_pairs, retrieval_pairs
-from rlocs_core.scene_map import MapImage, SceneMap
-from rlocs_core.sessions import IMAGES_DIR, Session, read_session
-from rlocs_core.triangulation import TriangulationInput, triangulate
+from rlocs_core.scene_map import MapImage, SceneMap, Tracks, descriptors_at
+from rlocs_core.sessions import IMAGES_DIR, Session, SessionImage, read_session
+from rlocs_core.triangulation import TriangulatedPoints, TriangulationInput, triangulate
 from rlocs_core.two_view import epipolar_inliers
 
 
@@ -50,47 +55,111 @@ def build_map(
     components = Components.from_recipe(recipe, registry)
     executor = Executor(recipe.execution.workers, show_progress)
     seconds: dict[str, float] = {}
+    with _stage(seconds, "extraction"):
+        features = extract_features(
+            session.images, components.local_feature,
+            FeatureCache(cache_root, components.identities["local_feature"]), executor,
+            "mapping features",
+        )
+    with _stage(seconds, "global_descriptors"):
+        global_descriptors = _global_descriptors(session, components.global_descriptor, executor)
+    with _stage(seconds, "matching"):
+        index_pairs = _image_pairs(recipe, session, global_descriptors)
+        verified = _verified_matches(recipe, session, components.matcher, features, index_pairs,
+                                     executor)
+    with _stage(seconds, "triangulation"):
+        points = _triangulate(recipe, session, features, verified)
+    labels = None
+    if components.segmenter is not None:
+        with _stage(seconds, "segmentation"):
+            labels = _observation_labels(components.segmenter, session, features,
+                                         points.point_ids, executor)
+    with _stage(seconds, "point_attributes"):
+        attributes = _point_attributes(session, features, points, labels)
+    scene_map = SceneMap(
+        images=[MapImage(i.name, i.key, i.camera, session.poses[i.name]) for i in session.images],
+        features=features,
+        global_descriptors=global_descriptors,
+        points3d=points.points3d,
+        colors=points.colors,
+        point_ids=points.point_ids,
+        point_attributes=attributes,
+        global_state=components.global_descriptor.state(),
+        manifest=_manifest(recipe, session, components, len(points.points3d)),
+        recipe_yaml=snapshot_to_yaml(recipe_snapshot(recipe, registry)),
+    )
+    with atomic_directory(Path(out_dir)) as staging:
+        scene_map.save(staging)
+    return scene_map, _report(scene_map, len(index_pairs), seconds)
 
-    start = time.perf_counter()
-    cache = FeatureCache(cache_root, components.identities["local_feature"])
-    features = extract_features(session.images, components.local_feature, cache, executor,
-                                "mapping features")
-    seconds["extraction"] = time.perf_counter() - start
 
+def _report(scene_map: SceneMap, num_pairs: int, seconds: dict[str, float]) -> MappingReport:
+    track = scene_map.point_attributes[TRACK_LENGTH]
+    return MappingReport(
+        num_images=len(scene_map.images),
+        num_pairs=num_pairs,
+        num_points=len(scene_map.points3d),
+        mean_track_length=float(track.mean()) if len(track) else 0.0,
+        seconds=seconds,
+    )
+
+
+@contextmanager
+def _stage(seconds: dict[str, float], name: str) -> Iterator[None]:
+    """Record the wall-clock seconds of one mapping step under ``name``."""
     start = time.perf_counter()
-    descriptor = components.global_descriptor
+    yield
+    seconds[name] = time.perf_counter() - start
+
+
+def _global_descriptors(
+    session: Session, descriptor: GlobalDescriptor, executor: Executor
+) -> np.ndarray:
     if descriptor.requires_fit:
         descriptor.fit(_images_of(session))
-    global_descriptors = np.stack(list(executor.map(
+    return np.stack(list(executor.map(
         lambda image: descriptor.describe_named(image.name, read_image(image.path)),
         session.images, "global descriptors",
     ))).astype(np.float32)
-    seconds["global_descriptors"] = time.perf_counter() - start
 
-    start = time.perf_counter()
-    names = [image.name for image in session.images]
+
+def _image_pairs(
+    recipe: Recipe, session: Session, global_descriptors: np.ndarray
+) -> list[tuple[int, int]]:
     pairs_config = recipe.mapping.pairs
     if pairs_config.method == "retrieval":
-        index_pairs = retrieval_pairs(global_descriptors, pairs_config.top_k)
-    else:
-        index_pairs = pose_proximity_pairs([session.poses[n] for n in names], pairs_config.top_k)
+        return retrieval_pairs(global_descriptors, pairs_config.top_k)
+    poses = [session.poses[image.name] for image in session.images]
+    return pose_proximity_pairs(poses, pairs_config.top_k)
 
-    def verified_matches(pair: tuple[int, int]):
+
+def _verified_matches(
+    recipe: Recipe, session: Session, matcher: Matcher, features: dict[str, Features],
+    index_pairs: list[tuple[int, int]], executor: Executor,
+) -> dict[tuple[str, str], Matches]:
+    """Matches of each pair that agree with the known poses' epipolar geometry."""
+
+    def verified(pair: tuple[int, int]) -> Matches:
         first, second = session.images[pair[0]], session.images[pair[1]]
-        matches = components.matcher.match(features[first.name], features[second.name])
+        matches = matcher.match(features[first.name], features[second.name])
         return epipolar_inliers(
             features[first.name].keypoints, first.camera, session.poses[first.name],
             features[second.name].keypoints, second.camera, session.poses[second.name],
             matches, recipe.mapping.max_epipolar_error_px,
         )
 
-    verified = dict(zip(
+    names = [image.name for image in session.images]
+    return dict(zip(
         ((names[i], names[j]) for i, j in index_pairs),
-        executor.map(verified_matches, index_pairs, "mapping pairs"), strict=True,
+        executor.map(verified, index_pairs, "mapping pairs"), strict=True,
     ))
-    seconds["matching"] = time.perf_counter() - start
 
-    start = time.perf_counter()
+
+def _triangulate(
+    recipe: Recipe, session: Session, features: dict[str, Features],
+    verified: dict[tuple[str, str], Matches],
+) -> TriangulatedPoints:
+    names = [image.name for image in session.images]
     points = triangulate(
         TriangulationInput(
             names=names,
@@ -109,42 +178,56 @@ def build_map(
             f"{sum(len(m) for m in verified.values())} verified matches; check that the images "
             "overlap and that trajectories.txt holds world-to-camera poses in metres"
         )
-    centers = np.stack([session.poses[name].center for name in names])
-    attributes = visibility_cones(points.points3d, centers, [points.point_ids[n] for n in names])
-    attributes["reprojection_error_px"] = points.errors
-    seconds["triangulation"] = time.perf_counter() - start
+    return points
 
-    snapshot = recipe_snapshot(recipe, registry)
-    scene_map = SceneMap(
-        images=[MapImage(i.name, i.key, i.camera, session.poses[i.name]) for i in session.images],
-        features=features,
-        global_descriptors=global_descriptors,
-        points3d=points.points3d,
-        colors=points.colors,
-        point_ids=points.point_ids,
-        point_attributes=attributes,
-        global_state=descriptor.state(),
-        manifest={
-            "rlocs_version": __version__,
-            "recipe": recipe.name,
-            "mapping_session": str(session.root.resolve()),
-            "num_images": len(names),
-            "num_points": len(points.points3d),
-            **components.identities,
-        },
-        recipe_yaml=snapshot_to_yaml(snapshot),
-    )
-    with atomic_directory(Path(out_dir)) as staging:
-        scene_map.save(staging)
-    track = attributes["track_length"]
-    report = MappingReport(
-        num_images=len(names),
-        num_pairs=len(index_pairs),
-        num_points=len(points.points3d),
-        mean_track_length=float(track.mean()) if len(track) else 0.0,
-        seconds=seconds,
-    )
-    return scene_map, report
+
+def _observation_labels(
+    segmenter: Segmenter, session: Session, features: dict[str, Features],
+    point_ids: dict[str, np.ndarray], executor: Executor,
+) -> np.ndarray:
+    """The label under every triangulated keypoint, in ``Tracks`` order (image-major)."""
+
+    def labels_of(image: SessionImage) -> np.ndarray:
+        pixels = read_image(image.path)
+        label_map = np.asarray(segmenter.segment_named(image.name, pixels))
+        if label_map.shape != pixels.shape[:2]:
+            raise InputError(
+                f"segmenter {segmenter.name}: the labels of {image.name} are "
+                f"{label_map.shape[1::-1]} (width, height) but the image is "
+                f"{pixels.shape[1::-1]}; labels must have the image's size"
+            )
+        keypoints = features[image.name].keypoints[point_ids[image.name] >= 0]
+        return sample_labels(label_map, keypoints).astype(np.int64)
+
+    per_image = executor.map(labels_of, session.images, "segmentation")
+    return np.concatenate([np.zeros(0, np.int64), *per_image])
+
+
+def _point_attributes(
+    session: Session, features: dict[str, Features], points: TriangulatedPoints,
+    labels: np.ndarray | None,
+) -> dict[str, np.ndarray]:
+    names = [image.name for image in session.images]
+    tracks = Tracks.from_point_ids([points.point_ids[name] for name in names])
+    descriptors = descriptors_at([features[name] for name in names], tracks.image,
+                                 tracks.keypoint)
+    centers = np.stack([session.poses[name].center for name in names])
+    return point_attributes(points.points3d, centers, tracks, descriptors, points.errors, labels)
+
+
+def _manifest(
+    recipe: Recipe, session: Session, components: Components, num_points: int
+) -> dict[str, object]:
+    return {
+        "rlocs_version": __version__,
+        "recipe": recipe.name,
+        "mapping_session": str(session.root.resolve()),
+        "num_images": len(session.images),
+        "num_points": num_points,
+        **components.identities,
+        # Always present, null without a segmenter: the map then has no semantic attributes.
+        "segmenter": components.identities.get("segmenter"),
+    }
 
 
 def _images_of(session: Session) -> Iterator[np.ndarray]:

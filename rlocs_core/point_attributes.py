@@ -10,5 +10,6 @@ TRACK_LENGTH = "track_length"
 REPROJECTION_ERROR_PX = "reprojection_error_px"  # mean over the track
 SEMANTIC_LABEL = "semantic_label"  # majority vote over the track; IGNORE_LABEL if none
 SEMANTIC_VOTE_SHARE = "semantic_vote_share"  # share of the track voting for the label
+DESCRIPTOR_SOURCE = "descriptor_source"  # (image index, keypoint index) of the track's medoid
 
 IGNORE_LABEL = 255  # Cityscapes' "ignore" train id

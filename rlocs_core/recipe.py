@@ -108,12 +108,16 @@ class RefinementSettings(_Strict):
     enabled: bool = False
     max_iterations: PositiveInt = 4
     point_descriptors: Literal["medoid", "all"] = "medoid"
+    search_radius_px: PositiveFloat | None = Field(
+        16.0, description="match a keypoint only with points projecting this close under the "
+        "current pose; null: against every selected point"
+    )
     ratio_threshold: float = Field(0.8, gt=0.0, le=1.0)
     subset_fractions: list[float] = Field(
         default_factory=lambda: [0.3, 0.5, 0.7], min_length=1,
         description="Monte-Carlo uncertainty: PnP on these shares of the matches",
     )
-    samples_per_fraction: PositiveInt = 2
+    samples_per_fraction: PositiveInt = 8
     position_scale_m: PositiveFloat = 0.05
     rotation_scale_deg: PositiveFloat = 0.5
     seed: int = 0

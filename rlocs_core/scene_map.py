@@ -8,9 +8,10 @@ kapture has no slot for. See docs/data-formats.md.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import kapture
 import kapture.io.csv as kcsv
@@ -21,9 +22,10 @@ from rlocs_core.errors import InputError
 from rlocs_core.features import Features
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.outputs import write_json, write_text
+from rlocs_core.point_attributes import DESCRIPTOR_SOURCE
 from rlocs_core.sessions import RecordKey, read_session, trajectories_to_kapture
 
-MAP_FORMAT_VERSION = 1
+MAP_FORMAT_VERSION = 2  # 2: cone_aperture_deg, semantic votes, descriptor_source
 MANIFEST = Path("rlocs") / "manifest.json"
 RECIPE_SNAPSHOT = Path("rlocs") / "recipe.yaml"
 GLOBAL_STATE = Path("rlocs") / "global_descriptor_state.npz"
@@ -40,6 +42,48 @@ class MapImage:
     key: RecordKey
     camera: Camera
     cam_from_world: Pose
+
+
+@dataclass(frozen=True)
+class Tracks:
+    """Every track element of a map's points, image-major: by image, then keypoint index.
+
+    Element m is keypoint ``keypoint[m]`` of image ``image[m]`` (an index into the map's
+    images), observing point ``point[m]``. Within one point, elements are in image order.
+    """
+
+    point: np.ndarray
+    image: np.ndarray
+    keypoint: np.ndarray
+
+    @classmethod
+    def from_point_ids(cls, point_ids: Sequence[np.ndarray]) -> Tracks:
+        """Tracks from ``point_ids[i][k]``: the point of keypoint k of image i, or -1."""
+        keypoints = [np.flatnonzero(ids >= 0) for ids in point_ids]
+        images = [np.full(len(k), i, np.int64) for i, k in enumerate(keypoints)]
+        points = [ids[k] for ids, k in zip(point_ids, keypoints, strict=True)]
+        return cls(
+            point=np.concatenate([np.zeros(0, np.int64), *points]).astype(np.int64),
+            image=np.concatenate([np.zeros(0, np.int64), *images]),
+            keypoint=np.concatenate([np.zeros(0, np.int64), *keypoints]).astype(np.int64),
+        )
+
+    def __len__(self) -> int:
+        return len(self.point)
+
+
+def descriptors_at(
+    features: Sequence[Features], image_index: np.ndarray, keypoint_index: np.ndarray
+) -> np.ndarray:
+    """(M, D) float32: descriptor ``keypoint_index[m]`` of ``features[image_index[m]]``."""
+    dimension = features[0].dimension if len(features) else 0
+    out = np.empty((len(image_index), dimension), np.float32)
+    order = np.argsort(image_index, kind="stable")
+    bounds = np.searchsorted(image_index[order], np.arange(len(features) + 1))
+    for i, image_features in enumerate(features):
+        rows = order[bounds[i] : bounds[i + 1]]
+        out[rows] = image_features.descriptors[keypoint_index[rows]]
+    return out
 
 
 @dataclass
@@ -69,6 +113,34 @@ class SceneMap:
     @property
     def global_descriptor_type(self) -> str:
         return self.manifest["global_descriptor"]["plugin"]
+
+    @property
+    def has_semantics(self) -> bool:
+        """Whether the map was built with a segmenter (and stores per-point label votes)."""
+        return self.manifest.get("segmenter") is not None
+
+    def tracks(self) -> Tracks:
+        """Every observation of every point, image-major."""
+        return Tracks.from_point_ids([self.point_ids[image.name] for image in self.images])
+
+    def point_descriptors(
+        self, mode: Literal["medoid", "all"] = "medoid"
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Descriptors for direct 2D-3D matching: (descriptors (M, D) float32, point (M,) int64).
+
+        ``medoid``: one per point (M = number of points, in point order), the track's
+        medoid descriptor (``descriptor_source``). ``all``: every track element's
+        descriptor with the point it observes, image-major.
+        """
+        features = [self.features[image.name] for image in self.images]
+        if mode == "medoid":
+            source = self.point_attributes[DESCRIPTOR_SOURCE]
+            return (descriptors_at(features, source[:, 0], source[:, 1]),
+                    np.arange(len(source), dtype=np.int64))
+        if mode == "all":
+            tracks = self.tracks()
+            return descriptors_at(features, tracks.image, tracks.keypoint), tracks.point
+        raise ValueError(f"point_descriptors mode must be 'medoid' or 'all', got {mode!r}")
 
     def save(self, root: Path) -> None:
         """Write the map into the (empty) directory ``root``."""

@@ -61,16 +61,50 @@ def triangulate(
     with tempfile.TemporaryDirectory(prefix="rlocs-triangulation-") as workdir:
         database_path = Path(workdir) / "database.db"
         _write_database(database_path, reconstruction, data, image_ids)
-        options = pycolmap.IncrementalPipelineOptions()
-        options.triangulation.ignore_two_view_tracks = False
-        options.mapper.filter_max_reproj_error = max_reprojection_error_px
-        options.mapper.filter_min_tri_angle = min_triangulation_angle_deg
-        options.random_seed = 0
+        options = triangulation_options(
+            max_reprojection_error_px, min_triangulation_angle_deg, data.cameras
+        )
         result = pycolmap.triangulate_points(
             reconstruction, database_path, data.image_dir, Path(workdir) / "model",
             options=options,
         )
     return _collect(result, data, image_ids, max_reprojection_error_px)
+
+
+def triangulation_options(
+    max_reprojection_error_px: float, min_triangulation_angle_deg: float, cameras: list[Camera]
+) -> pycolmap.IncrementalPipelineOptions:
+    """COLMAP's options with every triangulation step held to the recipe's two limits."""
+    options = pycolmap.IncrementalPipelineOptions()
+    options.random_seed = 0
+    triangulator = options.triangulation
+    triangulator.ignore_two_view_tracks = False
+    # Creating a point checks its angle as well as the final filter does; otherwise a
+    # smaller recipe angle than COLMAP's 1.5° default would never create what it keeps.
+    triangulator.min_angle = min_triangulation_angle_deg
+    options.mapper.filter_min_tri_angle = min_triangulation_angle_deg
+    # Merging and completing tracks compare pixel reprojection errors: use the final
+    # filter's limit, so these steps neither add observations the filter then removes nor
+    # refuse ones it would keep.
+    triangulator.merge_max_reproj_error = max_reprojection_error_px
+    triangulator.complete_max_reproj_error = max_reprojection_error_px
+    options.mapper.filter_max_reproj_error = max_reprojection_error_px
+    # Creating and continuing a track compare ray angles (degrees), not pixels: use the
+    # angle the pixel limit subtends in the camera of shortest focal length, the most
+    # lenient one, so that no camera refuses an observation within the pixel limit.
+    # Re-triangulation (re_max_angle_error) stays looser on purpose, as in COLMAP: it
+    # revisits under-triangulated pairs, and the pixel filter after it has the last word.
+    angle = pixel_limit_as_angle_deg(max_reprojection_error_px, cameras)
+    triangulator.create_max_angle_error = angle
+    triangulator.continue_max_angle_error = angle
+    return options
+
+
+def pixel_limit_as_angle_deg(pixels: float, cameras: list[Camera]) -> float:
+    """The angle a ``pixels`` offset at the principal point subtends, in the camera of
+    shortest focal length."""
+    focal = min(float(np.min(np.diag(c.calibration_matrix())[:2])) for c in cameras)
+    return float(np.degrees(np.arctan(pixels / focal)))
 
 
 def _write_database(

@@ -2,6 +2,7 @@
 
 from rlocs_core.hookspecs import hookimpl
 from rlocs_plugins.densevlad import DenseVLAD
+from rlocs_plugins.label_images import LabelImages
 from rlocs_plugins.mnn_matcher import MutualNearestNeighbourMatcher
 from rlocs_plugins.observation_filters import (
     ReprojectionFilter,
@@ -18,4 +19,4 @@ from rlocs_plugins.sift import OpenCVSift
 def rlocs_plugin_classes() -> list[type]:
     return [OpenCVSift, MutualNearestNeighbourMatcher, DenseVLAD, PycolmapPoseSolver,
             OpenCVPnPSolver, PrecomputedGlobalDescriptor, VisibilityConeFilter,
-            SemanticConsistencyFilter, ReprojectionFilter]
+            SemanticConsistencyFilter, ReprojectionFilter, LabelImages]

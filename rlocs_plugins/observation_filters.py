@@ -91,9 +91,9 @@ class SemanticConsistencyFilter(ObservationFilter):
 class ReprojectionParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    max_error_px: float = Field(12.0, gt=0.0, description="threshold d at iteration 1")
-    shrink: float = Field(0.7, gt=0.0, le=1.0, description="d is multiplied by this per iteration")
-    min_error_px: float = Field(4.0, gt=0.0, description="d never falls below this")
+    max_error_px: float = Field(8.0, gt=0.0, description="threshold d at iteration 1")
+    shrink: float = Field(0.75, gt=0.0, le=1.0, description="d is multiplied by this per iteration")
+    min_error_px: float = Field(3.0, gt=0.0, description="d never falls below this")
 
 
 class ReprojectionFilter(ObservationFilter):

@@ -13,4 +13,6 @@ def test_plugin_meets_its_contract(info):
     if not getattr(info.cls, "describes_pixels", True):
         pytest.skip("looks descriptors up by image name: its contract needs data, so "
                     "tests/test_precomputed.py runs check_named_global_descriptor on it")
+    if getattr(info.cls, "needs_dataset_files", False):
+        pytest.skip("needs dataset files; covered by tests/test_label_images.py")
     check_plugin(info.cls())

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from rlocs_core.localization.records import Correspondences
 
@@ -36,3 +37,41 @@ def knn_match(query_descriptors: np.ndarray, descriptors: np.ndarray, point_of: 
         np.ones(len(points), bool)
     rows = np.flatnonzero(keep)
     return Correspondences(rows.astype(np.int64), points[rows, 0].astype(np.int64))
+
+
+def guided_match(query_keypoints: np.ndarray, query_descriptors: np.ndarray,
+                 projections: np.ndarray, descriptors: np.ndarray, point_of: np.ndarray,
+                 radius_px: float, ratio_threshold: float) -> Correspondences:
+    """KNN restricted by the current pose: keypoint i is compared only with descriptors whose
+    point projects within ``radius_px`` of it; ratio test between the two nearest points.
+
+    At night a global ratio test over thousands of points rejects most true matches, since
+    some far-away point always looks about as similar; near the predicted position the
+    competition is local. A keypoint with one candidate point has no second to compare.
+    """
+    if len(query_keypoints) == 0 or len(projections) == 0:
+        return Correspondences.empty()
+    neighbours = cKDTree(projections).query_ball_point(query_keypoints, radius_px)
+    counts = np.fromiter((len(n) for n in neighbours), np.int64, len(neighbours))
+    if counts.sum() == 0:
+        return Correspondences.empty()
+    keypoint = np.repeat(np.arange(len(query_keypoints)), counts)
+    row = np.concatenate([np.asarray(n, np.int64) for n in neighbours if n])
+    distance = np.linalg.norm(query_descriptors[keypoint] - descriptors[row], axis=1)
+    point = point_of[row]
+    # Nearest descriptor per (keypoint, point), then the two nearest points per keypoint.
+    order = np.lexsort((distance, point, keypoint))
+    keypoint, point, distance = keypoint[order], point[order], distance[order]
+    first = np.ones(len(order), bool)
+    first[1:] = (keypoint[1:] != keypoint[:-1]) | (point[1:] != point[:-1])
+    keypoint, point, distance = keypoint[first], point[first], distance[first]
+    order = np.lexsort((distance, keypoint))
+    keypoint, point, distance = keypoint[order], point[order], distance[order]
+    starts = np.flatnonzero(np.r_[True, keypoint[1:] != keypoint[:-1]])
+    has_second = np.r_[starts[1:], len(keypoint)] - starts > 1
+    second = np.full(len(starts), np.inf)
+    second[has_second] = distance[starts[has_second] + 1]
+    keep = distance[starts] < ratio_threshold * second if ratio_threshold < 1.0 else \
+        np.ones(len(starts), bool)
+    chosen = starts[keep]
+    return Correspondences(keypoint[chosen].astype(np.int64), point[chosen].astype(np.int64))

@@ -15,9 +15,10 @@ from rlocs_core.geometry import Camera
 from rlocs_core.images import read_image
 from rlocs_core.localization.candidates import CandidateMatcher, retrieve
 from rlocs_core.localization.coarse import coarse_pose
-from rlocs_core.localization.query import Query, labels_at
+from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import PoseFit, QueryResult
 from rlocs_core.localization.refinement import Refiner
+from rlocs_core.observation_constraints import sample_labels
 from rlocs_core.point_attributes import SEMANTIC_LABEL
 from rlocs_core.recipe import Recipe
 from rlocs_core.registry import Registry
@@ -119,7 +120,7 @@ class Localizer:
         segmenter = self.components.segmenter
         if segmenter is not None:
             label_map = timed("segmentation", lambda: segmenter.segment_named(name, pixels))
-            labels = labels_at(label_map, features.keypoints)
+            labels = sample_labels(label_map, features.keypoints)
         return Query(name, features, camera, labels)
 
     def _finish(self, result: QueryResult, query: Query, fit: PoseFit, timed) -> None:

@@ -26,11 +26,3 @@ class Query:
     def points2d(self, keypoint_indices: np.ndarray) -> np.ndarray:
         return self.features.keypoints[keypoint_indices].astype(np.float64)
 
-
-def labels_at(labels: np.ndarray, keypoints: np.ndarray) -> np.ndarray:
-    """Sample a (H, W) label map under keypoints in COLMAP pixels (pixel (r, c) spans
-    [c, c+1) x [r, r+1))."""
-    height, width = labels.shape
-    cols = np.clip(np.floor(keypoints[:, 0]).astype(np.int64), 0, width - 1)
-    rows = np.clip(np.floor(keypoints[:, 1]).astype(np.int64), 0, height - 1)
-    return labels[rows, cols]

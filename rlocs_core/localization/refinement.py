@@ -17,9 +17,9 @@ from rlocs_core.geometry import Pose
 from rlocs_core.interfaces import ObservationFilter, PoseSolver
 from rlocs_core.localization.candidates import solve
 from rlocs_core.localization.filtering import filter_matches, in_view, select_points
-from rlocs_core.localization.knn import knn_match
+from rlocs_core.localization.knn import guided_match, knn_match
 from rlocs_core.localization.query import Query
-from rlocs_core.localization.records import Iteration, PoseFit, Uncertainty
+from rlocs_core.localization.records import Correspondences, Iteration, PoseFit, Uncertainty
 from rlocs_core.localization.uncertainty import pose_uncertainty
 from rlocs_core.recipe import RefinementSettings
 from rlocs_core.scene_map import SceneMap
@@ -46,16 +46,13 @@ class Refiner:
         self.descriptors, self.point_of = scene_map.point_descriptors(settings.point_descriptors)
 
     def refine(self, query: Query, start: PoseFit) -> RefinementOutcome:
-        rng = np.random.default_rng(self.settings.seed)
-        start_uncertainty = pose_uncertainty(start, query, self.solver, self.map,
-                                             self.settings, rng)
+        start_uncertainty = self._uncertainty(query, start)
         best, best_uncertainty, iterations = start, start_uncertainty, []
         for index in range(1, self.settings.max_iterations + 1):
             clock = time.perf_counter()
             fit, selected, matched, filtered = self._iterate(query, best.cam_from_world, index)
             usable = fit is not None and fit.num_inliers >= self.min_inliers
-            uncertainty = (pose_uncertainty(fit, query, self.solver, self.map, self.settings,
-                                            rng) if usable else None)
+            uncertainty = self._uncertainty(query, fit) if usable else None
             accepted = uncertainty is not None and uncertainty.score < best_uncertainty.score
             iterations.append(Iteration(index, selected, matched, filtered,
                                         fit.num_inliers if fit else 0, uncertainty, accepted,
@@ -65,6 +62,12 @@ class Refiner:
             best, best_uncertainty = fit, uncertainty
         return RefinementOutcome(best, start_uncertainty, best_uncertainty, iterations)
 
+    def _uncertainty(self, query: Query, fit: PoseFit) -> Uncertainty:
+        # The same seed for every pose: the spreads compared differ by the poses and their
+        # matches, not by which random subsets happened to be drawn.
+        rng = np.random.default_rng(self.settings.seed)
+        return pose_uncertainty(fit, query, self.solver, self.map, self.settings, rng)
+
     def _iterate(self, query: Query, pose: Pose,
                  index: int) -> tuple[PoseFit | None, int, int, int]:
         """One pass: (fit, points selected, KNN matches, matches after filters)."""
@@ -73,7 +76,18 @@ class Refiner:
         chosen = np.zeros(len(self.map.points3d), bool)
         chosen[selected] = True
         rows = np.flatnonzero(chosen[self.point_of])
-        matches = knn_match(query.features.descriptors, self.descriptors[rows],
-                            self.point_of[rows], self.settings.ratio_threshold)
+        matches = self._match(query, pose, rows)
         kept = filter_matches(self.filters, query, matches, self.map, pose, index)
         return solve(self.solver, query, kept, self.map), len(selected), len(matches), len(kept)
+
+    def _match(self, query: Query, pose: Pose, rows: np.ndarray) -> Correspondences:
+        """KNN of the query's descriptors against the selected descriptor rows: guided by
+        the current pose when ``search_radius_px`` is set, else over all of them."""
+        descriptors, point_of = self.descriptors[rows], self.point_of[rows]
+        radius = self.settings.search_radius_px
+        if radius is None:
+            return knn_match(query.features.descriptors, descriptors, point_of,
+                             self.settings.ratio_threshold)
+        projections = query.camera.project(pose.transform(self.map.points3d[point_of]))
+        return guided_match(query.features.keypoints, query.features.descriptors, projections,
+                            descriptors, point_of, radius, self.settings.ratio_threshold)

@@ -18,7 +18,7 @@ MIN_SUBSET = 6
 
 def pose_uncertainty(fit: PoseFit, query: Query, solver: PoseSolver, scene_map: SceneMap,
                      settings: RefinementSettings, rng: np.random.Generator) -> Uncertainty:
-    """RMS position and rotation deviation of the sub-poses from ``fit``'s pose.
+    """Median position and rotation deviation of the sub-poses from ``fit``'s pose.
 
     Subsets are drawn from the fit's inliers: the outliers are what RANSAC already
     rejected, and the spread should measure how well the supporting matches pin the pose.
@@ -38,7 +38,9 @@ def pose_uncertainty(fit: PoseFit, query: Query, solver: PoseSolver, scene_map: 
             rotations.append(rotation_error_deg(sub.cam_from_world, fit.cam_from_world))
     if not positions:
         return Uncertainty(float("inf"), float("inf"), float("inf"), 0)
-    position = float(np.sqrt(np.mean(np.square(positions))))
-    rotation = float(np.sqrt(np.mean(np.square(rotations))))
+    # The median deviation, not the RMS: a sub-PnP on a few matches now and then lands on
+    # a degenerate pose, and one such outlier would decide the comparison alone.
+    position = float(np.median(positions))
+    rotation = float(np.median(rotations))
     score = position / settings.position_scale_m + rotation / settings.rotation_scale_deg
     return Uncertainty(position, rotation, score, len(positions))

@@ -127,14 +127,21 @@ def check_pose_solver(plugin: PoseSolver, outlier_ratio: float = 0.3) -> PoseEst
     return estimate
 
 
-def check_segmenter(plugin: Segmenter, image: np.ndarray | None = None) -> np.ndarray:
+def check_segmenter(
+    plugin: Segmenter, image: np.ndarray | None = None, name: str | None = None
+) -> np.ndarray:
     """Labels are (H, W) integers of the image's size, repeatable. Segmenters that read
-    labels from files pass the ``image`` their files describe."""
+    labels from files pass the ``image`` their files describe and, when they find the files
+    by image name, its record ``name`` (then ``segment_named`` is checked)."""
     image = textured_image() if image is None else image
-    labels = plugin.segment(image)
+
+    def segment() -> np.ndarray:
+        return plugin.segment(image) if name is None else plugin.segment_named(name, image)
+
+    labels = segment()
     assert labels.shape == image.shape[:2], f"labels {labels.shape} for image {image.shape}"
     assert labels.dtype.kind in "iu", f"labels must be integers, got {labels.dtype}"
-    np.testing.assert_array_equal(labels, plugin.segment(image), "segmentation not repeatable")
+    np.testing.assert_array_equal(labels, segment(), "segmentation not repeatable")
     return labels
 
 

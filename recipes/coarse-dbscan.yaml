@@ -1,0 +1,11 @@
+# Table 3, row "+ DBSCAN": FM-PnP per candidate, DBSCAN over the candidate poses, a final
+# PnP over the winning cluster; candidates keep their retrieval order.
+extends: default.yaml
+name: coarse-dbscan
+description: Retrieval + FM-PnP per candidate + DBSCAN pose clustering.
+localization:
+  coarse:
+    pose: per_candidate
+    clustering: {method: dbscan}
+    rerank: false
+  refinement: {enabled: false}

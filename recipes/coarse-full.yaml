@@ -1,0 +1,11 @@
+# Table 3, row "ours": FM-PnP per candidate + DBSCAN + spatial-verification re-ranking.
+# Also Table 5's baseline: the full coarse stage without observation constraints.
+extends: default.yaml
+name: coarse-full
+description: Full coarse stage (FM-PnP + DBSCAN + re-rank), no refinement.
+localization:
+  coarse:
+    pose: per_candidate
+    clustering: {method: dbscan}
+    rerank: true
+  refinement: {enabled: false}

@@ -1,0 +1,11 @@
+# Table 3, row "global descriptor alone": the top-K candidates' 2D-3D matches pooled into
+# one PnP, no pose clustering (the foundation's behaviour).
+extends: default.yaml
+name: coarse-pooled
+description: Retrieval + one pooled PnP over the top-K candidates.
+localization:
+  coarse:
+    pose: pooled
+    clustering: {method: none}
+    rerank: false
+  refinement: {enabled: false}

@@ -1,0 +1,116 @@
+"""Night-like variants of a query session, for a benchmark where too few keypoints survive.
+
+A day photo is turned into a plausible low-light shot in linear light, in the order a camera
+sees it: a gamma above 1 (darks get darker, highlights stay), an exposure cut, a colour cast
+(sodium street lamps), a blur (long exposure / missed focus), then sensor noise (Poisson shot
+noise at a photon scale, plus Gaussian read noise), sRGB encoding and a low-quality JPEG round
+trip. Every step costs SIFT keypoints: contrast drops below its threshold, blur removes the fine
+scales, noise and JPEG blocks replace texture by clutter.
+
+Measured with the ``sift`` plugin (OpenCV, max_keypoints 4096) and the default
+:class:`NightSettings`, day -> night keypoints: fountain-P11 query 0002.jpg (1536x1024) goes
+from 4096 (the cap) to 1021 as written by :func:`make_night_session`, 25 % kept; its other
+queries keep 23 % and 52 %, Herz-Jesus-P8's 28-45 %, entry-P10's (the most textured) 82-100 %.
+The defaults are set on fountain-P11, which blur hurts most (sigma 1.2 px alone leaves 34 %)
+and darkness next (exposure 0.15 alone leaves 5 %): stronger settings leave it next to nothing.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import cv2
+import kapture
+import kapture.io.csv as kcsv
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from rlocs_core.errors import InputError
+from rlocs_core.images import read_image
+from rlocs_core.outputs import atomic_directory
+from rlocs_core.sessions import IMAGES_DIR, RECORDS_FILE, SENSORS_FILE, read_session
+from rlocs_core.synthetic.colour import linear_to_srgb8, srgb_to_linear
+
+# Quality the already-degraded pixels are stored at when a name ends in .jpg: high enough that
+# the storage adds next to nothing to the simulated quality-``jpeg_quality`` artefacts.
+STORED_JPEG_QUALITY = 95
+
+
+class NightSettings(BaseModel):
+    """How dark, tinted, noisy, blurred and compressed the night queries are."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    exposure: float = Field(0.6, gt=0.0, le=1.0, description="factor on linear intensity")
+    gamma: float = Field(1.4, ge=1.0, description="power on linear intensity (darks darker)")
+    colour_gains: tuple[float, float, float] = Field(
+        (1.0, 0.75, 0.45), description="per-channel RGB gains; default: sodium-lamp orange"
+    )
+    photons_at_white: float = Field(
+        2000.0, gt=0.0, description="photon count of a linear 1.0 pixel (shot noise scale)"
+    )
+    read_noise: float = Field(0.002, ge=0.0, description="Gaussian read noise, linear std")
+    blur_sigma_px: float = Field(0.6, ge=0.0, description="Gaussian blur sigma in pixels")
+    jpeg_quality: int = Field(50, ge=1, le=100, description="simulated JPEG quality")
+    seed: int = Field(0, ge=0, description="seed of the noise, mixed with each image name")
+
+
+def image_rng(seed: int, name: str) -> np.random.Generator:
+    """A generator seeded from (seed, image name), so results do not depend on image order."""
+    digest = hashlib.sha256(f"{seed}\0{name}".encode()).digest()
+    return np.random.default_rng(int.from_bytes(digest[:8], "little"))
+
+
+def degrade(image: np.ndarray, settings: NightSettings, rng: np.random.Generator) -> np.ndarray:
+    """A night-like version of an RGB uint8 image (H, W, 3): same shape, uint8."""
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise InputError(f"degrade expects an RGB uint8 (H, W, 3) image, got "
+                         f"{image.dtype} {image.shape}")
+    linear = srgb_to_linear(image.astype(np.float32) / 255.0)
+    linear = cv2.pow(linear, settings.gamma) * settings.exposure
+    linear = linear * np.asarray(settings.colour_gains, dtype=np.float32)
+    if settings.blur_sigma_px > 0:
+        linear = cv2.GaussianBlur(linear, (0, 0), settings.blur_sigma_px)
+    photons = rng.poisson(np.clip(linear, 0.0, None) * settings.photons_at_white)
+    linear = photons.astype(np.float32) / settings.photons_at_white
+    linear += rng.normal(0.0, settings.read_noise, linear.shape).astype(np.float32)
+    return _jpeg_round_trip(linear_to_srgb8(linear), settings.jpeg_quality)
+
+
+def _jpeg_round_trip(rgb: np.ndarray, quality: int) -> np.ndarray:
+    ok, data = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise RuntimeError("OpenCV could not JPEG-encode an image")
+    return cv2.imdecode(data, cv2.IMREAD_COLOR)[..., ::-1].copy()
+
+
+def make_night_session(query_dir: Path, out_dir: Path, settings: NightSettings) -> Path:
+    """Write a night version of the kapture session ``query_dir`` at ``out_dir``; return it.
+
+    Sensors and records are copied unchanged, so the session's ground truth still applies.
+    Each image keeps its relative name and is written with the codec its extension names:
+    PNG is lossless; a ``.jpg`` is stored at quality 95 after the simulated JPEG step.
+    ``out_dir`` appears complete or not at all.
+    """
+    query_dir, out_dir = Path(query_dir), Path(out_dir)
+    if not query_dir.is_dir():
+        raise InputError(f"query session {query_dir} does not exist")
+    session = read_session(query_dir, require_poses=False)
+    with atomic_directory(out_dir) as staging:
+        kcsv.kapture_to_dir(str(staging), kapture.Kapture(
+            sensors=kcsv.sensors_from_file(str(query_dir / SENSORS_FILE)),
+            records_camera=kcsv.records_camera_from_file(str(query_dir / RECORDS_FILE)),
+        ))
+        for image in session.images:
+            night = degrade(read_image(image.path), settings, image_rng(settings.seed, image.name))
+            _write_image(staging / IMAGES_DIR / image.name, night)
+    return out_dir
+
+
+def _write_image(path: Path, rgb: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    jpeg = path.suffix.lower() in (".jpg", ".jpeg")
+    params = [cv2.IMWRITE_JPEG_QUALITY, STORED_JPEG_QUALITY] if jpeg else []
+    if not cv2.imwrite(str(path), np.ascontiguousarray(rgb[..., ::-1]), params):
+        raise InputError(f"cannot write image {path}: OpenCV has no encoder for its extension")

@@ -1,0 +1,160 @@
+"""Derived datasets: night-like query sessions and scenes combined into one map with offsets."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rlocs_core.datasets import (
+    NightSettings,
+    SceneParts,
+    combine_scenes,
+    degrade,
+    image_rng,
+    make_night_session,
+)
+from rlocs_core.errors import InputError
+from rlocs_core.images import read_image
+from rlocs_core.sessions import read_session, read_trajectories
+from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    config = SyntheticSceneConfig(
+        seed=3, width=160, height=120, num_mapping=4, num_query_day=2, num_query_night=2
+    )
+    return generate_scene(tmp_path_factory.mktemp("synthetic") / "s", config)
+
+
+def scene_parts(scene: Path, label: str) -> SceneParts:
+    queries = [(q, scene / q, scene / "ground_truth" / q / "trajectories.txt")
+               for q in ("query_day", "query_night")]
+    return SceneParts(label, scene / "mapping", queries)
+
+
+@pytest.fixture(scope="module")
+def day_image(scene: Path) -> np.ndarray:
+    return read_image(read_session(scene / "query_day", require_poses=False).images[0].path)
+
+
+def test_degrade_is_deterministic_per_seed_and_darkens(day_image: np.ndarray) -> None:
+    settings = NightSettings()
+    first = degrade(day_image, settings, np.random.default_rng(7))
+    again = degrade(day_image, settings, np.random.default_rng(7))
+    other = degrade(day_image, settings, np.random.default_rng(8))
+    assert first.shape == day_image.shape and first.dtype == np.uint8
+    np.testing.assert_array_equal(first, again)
+    assert np.any(first != other)
+    assert first.mean() < 0.6 * day_image.mean()
+    # The sodium cast: blue is cut far more than red.
+    red, blue = first[..., 0].mean(), first[..., 2].mean()
+    assert blue < 0.7 * red
+
+
+def test_image_rng_depends_on_seed_and_name_only() -> None:
+    draw = [image_rng(s, n).integers(1 << 30) for s, n in [(0, "a"), (0, "a"), (1, "a"), (0, "b")]]
+    assert draw[0] == draw[1] and len({draw[0], draw[2], draw[3]}) == 3
+
+
+def test_degrade_rejects_non_rgb_uint8(day_image: np.ndarray) -> None:
+    with pytest.raises(InputError, match="RGB uint8"):
+        degrade(day_image.astype(np.float32), NightSettings(), np.random.default_rng(0))
+
+
+def test_night_session_keeps_records_and_is_deterministic(scene: Path, tmp_path: Path) -> None:
+    day = read_session(scene / "query_day", require_poses=False)
+    out = make_night_session(scene / "query_day", tmp_path / "night", NightSettings(seed=5))
+    night = read_session(out, require_poses=False)
+    assert [(i.name, i.key, i.camera) for i in night.images] == [
+        (i.name, i.key, i.camera) for i in day.images
+    ]
+    truth = read_trajectories(scene / "ground_truth" / "query_day" / "trajectories.txt")
+    assert set(truth) == {i.key for i in night.images}
+    for before, after in zip(day.images, night.images, strict=True):
+        assert read_image(after.path).mean() < 0.6 * read_image(before.path).mean()
+    # Same seed, same bytes (the output is replaced whole); another seed, other noise.
+    first = night.images[0]
+    written = first.path.read_bytes()
+    again = make_night_session(scene / "query_day", tmp_path / "night", NightSettings(seed=5))
+    assert again == out and first.path.read_bytes() == written
+    reseeded = make_night_session(scene / "query_day", tmp_path / "n6", NightSettings(seed=6))
+    assert (reseeded / "sensors" / "records_data" / first.name).read_bytes() != written
+
+
+def test_night_session_names_missing_input(tmp_path: Path) -> None:
+    missing = tmp_path / "no_such_query"
+    with pytest.raises(InputError, match=str(missing)):
+        make_night_session(missing, tmp_path / "out", NightSettings())
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.fixture(scope="module")
+def combined(scene: Path, tmp_path_factory: pytest.TempPathFactory):
+    out = tmp_path_factory.mktemp("combined") / "c"
+    # The same scene twice under two labels: the second copy is the first one's distractor.
+    return combine_scenes([scene_parts(scene, "a"), scene_parts(scene, "b")], out, spacing_m=500.0)
+
+
+def test_combined_mapping_reads_back_with_unique_names_and_keys(scene: Path, combined) -> None:
+    mapping = read_session(combined.mapping_dir, require_poses=True)
+    names = [i.name for i in mapping.images]
+    assert len(names) == 8 and len(set(names)) == 8
+    assert {n.split("/")[0] for n in names} == {"a", "b"}
+    keys = [i.key for i in mapping.images]
+    for query in combined.queries.values():
+        keys += [i.key for i in read_session(query.query_dir, require_poses=False).images]
+    assert len(keys) == len(set(keys)) == 8 + 2 * 4
+    original = scene / "mapping" / "sensors" / "records_data" / "map_0000.png"
+    linked = combined.mapping_dir / "sensors" / "records_data" / "b" / "map_0000.png"
+    assert linked.read_bytes() == original.read_bytes()
+    assert combined.offsets == {"a": (0.0, 0.0, 0.0), "b": (500.0, 0.0, 0.0)}
+    layout = json.loads((combined.root / "combined.json").read_text())
+    assert [s["offset_m"] for s in layout["scenes"]] == [[0.0, 0.0, 0.0], [500.0, 0.0, 0.0]]
+    assert layout["scenes"][1]["queries"][1]["ground_truth"] == (
+        "ground_truth/b/query_night/trajectories.txt"
+    )
+
+
+def test_offset_poses_project_moved_points_to_the_same_pixels(scene: Path, combined) -> None:
+    source = read_session(scene / "mapping", require_poses=True)
+    moved = read_session(combined.mapping_dir, require_poses=True)
+    offset = np.array(combined.offsets["b"])
+    points_cam = np.array([[0.3, -0.2, 5.0], [-1.0, 0.5, 12.0]])
+    for image in source.images:
+        pose, new_pose = source.poses[image.name], moved.poses[f"b/{image.name}"]
+        world = pose.inverse().transform(points_cam)
+        pixels = image.camera.project(pose.transform(world))
+        np.testing.assert_allclose(image.camera.project(new_pose.transform(world + offset)),
+                                   pixels, atol=1e-6)
+        np.testing.assert_allclose(new_pose.center, pose.center + offset, atol=1e-6)
+
+
+def test_combined_ground_truth_is_keyed_like_its_query_session(scene: Path, combined) -> None:
+    query = combined.queries["b", "query_night"]
+    session = read_session(query.query_dir, require_poses=False)
+    truth = read_trajectories(query.ground_truth)
+    assert set(truth) == {i.key for i in session.images}
+    original = read_trajectories(scene / "ground_truth" / "query_night" / "trajectories.txt")
+    source = read_session(scene / "query_night", require_poses=False)
+    offset = np.array(combined.offsets["b"])
+    for before, after in zip(source.images, session.images, strict=True):
+        assert after.name == f"b/{before.name}"
+        np.testing.assert_allclose(truth[after.key].center,
+                                   original[before.key].center + offset, atol=1e-6)
+
+
+def test_combine_names_missing_session_and_writes_nothing(scene: Path, tmp_path: Path) -> None:
+    missing = tmp_path / "nowhere" / "mapping"
+    parts = [scene_parts(scene, "a"), SceneParts("b", missing, [])]
+    with pytest.raises(InputError, match=str(missing)):
+        combine_scenes(parts, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_combine_rejects_duplicate_labels(scene: Path, tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="unique"):
+        combine_scenes([scene_parts(scene, "a"), scene_parts(scene, "a")], tmp_path / "out")
