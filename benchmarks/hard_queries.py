@@ -36,7 +36,7 @@ from bench_common import (
     write_results,
 )
 
-from rlocs_core.datasets.night import NightSettings, make_night_session
+from rlocs_core.datasets.night import NIGHT_PRESETS, make_night_session
 from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
 
 STAGES = ["extraction", "segmentation", "retrieval", "matching", "pose", "refinement", "total"]
@@ -49,23 +49,28 @@ def scene_sets(name: str, workdir: Path) -> tuple[Path, list[QuerySet], list[str
     """(mapping dir, query sets, label roots) of one scene; label roots empty if none."""
     if name == "synthetic":
         root = generate_scene(workdir / "synthetic", SyntheticSceneConfig(seed=0))
-        truth = root / "ground_truth" / "query_day" / "trajectories.txt"
-        night = make_night_session(root / "query_day", workdir / "synthetic-night",
-                                   NightSettings())
         sets = [QuerySet(f"synthetic/{s}", root / s,
                          root / "ground_truth" / s / "trajectories.txt")
                 for s in ("query_day", "query_night")]
-        sets.append(QuerySet("synthetic/query_day-nightlike", night, truth))
+        sets += night_variants(sets[0], workdir)
         labels = [str(root / "annotations" / s) for s in ("mapping", "query_day", "query_night")]
         return root / "mapping", sets, labels
     root = STRECHA / name
     if not root.is_dir():
         print(f"skipping {name}: {root} is absent")
         return None
-    truth = root / "ground_truth" / "trajectories.txt"
-    night = make_night_session(root / "query", workdir / f"{name}-night", NightSettings())
-    return root / "mapping", [QuerySet(name, root / "query", truth),
-                              QuerySet(f"{name}/nightlike", night, truth)], []
+    day = QuerySet(name, root / "query", root / "ground_truth" / "trajectories.txt")
+    return root / "mapping", [day, *night_variants(day, workdir)], []
+
+
+def night_variants(day: QuerySet, workdir: Path) -> list[QuerySet]:
+    """The day queries made night-like at each preset strength; same ground truth.
+
+    Label images are keyed by name, so the synthetic street's labels still apply."""
+    return [QuerySet(f"{day.label}/{preset}",
+                     make_night_session(day.query_dir, workdir / "night" / day.label / preset,
+                                        settings), day.ground_truth)
+            for preset, settings in NIGHT_PRESETS.items()]
 
 
 def refinement_effect(run: RecipeRun) -> dict[str, float] | None:
@@ -89,9 +94,11 @@ def run_scene(name: str, names: list[str], workdir: Path) -> list[RecipeRun]:
     if found is None:
         return []
     mapping, sets, labels = found
-    overrides = [f"segmenter.params.roots={labels}"] if labels else []
+    overrides = [f"segmenter.params.roots={labels}"]
     wanted = [n for n in names if labels or n not in SEMANTIC_RECIPES]
-    recipes = load_recipes(wanted, overrides) if labels else load_recipes(wanted)
+    # Recipes with a segmenter read this scene's label images; the others stay as they are.
+    recipes = [load_recipes([n], overrides)[0] if r.segmenter else r
+               for n, r in zip(wanted, load_recipes(wanted), strict=True)]
     map_recipe = load_recipes(["oc-semantic"], overrides)[0] if labels else recipes[0]
     map_dir = build_scene_map(map_recipe, mapping, workdir / "maps" / name)
     return [localize_with(recipe, map_dir, query_set,

@@ -115,6 +115,17 @@ class PoseSolver(Plugin):
     ) -> PoseEstimate | None:
         """Pose from (N,2) pixels (COLMAP convention) and (N,3) world points; None on failure."""
 
+    def refine(
+        self, points2d: np.ndarray, points3d: np.ndarray, camera: Camera, initial: Pose
+    ) -> Pose | None:
+        """The least-squares pose of matches known to be inliers, starting from ``initial``.
+
+        Module IV's Monte-Carlo uncertainty re-solves many subsets of inliers; a solver
+        with a non-linear refinement overrides this to skip RANSAC. The default solves.
+        """
+        estimate = self.solve(points2d, points3d, camera)
+        return None if estimate is None else estimate.cam_from_world
+
 
 @dataclass
 class FilterContext:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, NonNegativeInt
 
 from rlocs_core.interfaces import FilterContext, ObservationFilter
 from rlocs_core.point_attributes import (
@@ -23,8 +23,8 @@ CITYSCAPES_DYNAMIC = [11, 12, 13, 14, 15, 16, 17, 18]
 class ConeParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    distance_slack: float = Field(1.5, ge=1.0, description="keep up to this many times L")
-    angle_slack: float = Field(1.5, ge=1.0, description="keep up to this many times θ/2")
+    distance_slack: float = Field(2.0, ge=1.0, description="keep up to this many times L")
+    angle_slack: float = Field(2.0, ge=1.0, description="keep up to this many times θ/2")
     min_half_angle_deg: float = Field(
         30.0, ge=0.0, le=180.0,
         description="floor on the half-aperture: two-view tracks have tiny cones",
@@ -54,7 +54,7 @@ class VisibilityConeFilter(ObservationFilter):
 class SemanticParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    groups: list[list[int]] = Field(
+    groups: list[list[NonNegativeInt]] = Field(
         default_factory=lambda: [list(g) for g in CITYSCAPES_GROUPS],
         description="labels in one group are compatible; a label in none is its own group",
     )
@@ -79,9 +79,12 @@ class SemanticConsistencyFilter(ObservationFilter):
     def select(self, context: FilterContext) -> np.ndarray:
         query = np.asarray(context.query_labels, np.int64)
         point = np.asarray(context.point_attributes[SEMANTIC_LABEL], np.int64)
-        group = np.arange(max(256, query.max(initial=0) + 1, point.max(initial=0) + 1))
+        named = [label for members in self.params.groups for label in members]
+        group = np.arange(max(IGNORE_LABEL, query.max(initial=0), point.max(initial=0),
+                              *named) + 1)
         for members in self.params.groups:
-            group[members] = min(members)
+            if members:
+                group[members] = min(members)
         dynamic = np.isin(query, self.params.dynamic) | np.isin(point, self.params.dynamic)
         unknown = ((query == IGNORE_LABEL) | (point == IGNORE_LABEL)
                    | (context.point_attributes[SEMANTIC_VOTE_SHARE] < self.params.min_vote_share))

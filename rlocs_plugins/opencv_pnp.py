@@ -59,3 +59,18 @@ class OpenCVPnPSolver(PoseSolver):
         mask[inliers] = True
         rotation, _ = cv2.Rodrigues(rvec)
         return PoseEstimate(Pose(rotation, tvec.reshape(3)), mask)
+
+    def refine(
+        self, points2d: np.ndarray, points3d: np.ndarray, camera: Camera, initial: Pose
+    ) -> Pose | None:
+        if len(points2d) < MIN_CORRESPONDENCES:
+            return None
+        rvec, _ = cv2.Rodrigues(initial.rotation)
+        rvec, tvec = cv2.solvePnPRefineLM(
+            np.ascontiguousarray(points3d, np.float64).reshape(-1, 1, 3),
+            np.ascontiguousarray(points2d, np.float64).reshape(-1, 1, 2),
+            camera.calibration_matrix(), camera.distortion(), rvec,
+            initial.translation.reshape(3, 1).copy(),
+        )
+        rotation, _ = cv2.Rodrigues(rvec)
+        return Pose(rotation, tvec.reshape(3))

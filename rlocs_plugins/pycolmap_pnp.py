@@ -48,3 +48,15 @@ class PycolmapPoseSolver(PoseSolver):
             return None
         return PoseEstimate(Pose.from_pycolmap(answer["cam_from_world"]),
                             np.asarray(answer["inlier_mask"], dtype=bool))
+
+    def refine(
+        self, points2d: np.ndarray, points3d: np.ndarray, camera: Camera, initial: Pose
+    ) -> Pose | None:
+        if len(points2d) < MIN_CORRESPONDENCES:
+            return None
+        answer = pycolmap.refine_absolute_pose(
+            initial.to_pycolmap(), np.asarray(points2d, np.float64),
+            np.asarray(points3d, np.float64), np.ones(len(points2d), bool),
+            camera.to_pycolmap(),
+        )
+        return None if answer is None else Pose.from_pycolmap(answer["cam_from_world"])

@@ -56,6 +56,15 @@ class NightSettings(BaseModel):
     seed: int = Field(0, ge=0, description="seed of the noise, mixed with each image name")
 
 
+# Named strengths for benchmarks. "moderate" is the default above; "dark" cuts exposure to
+# 0.2 with more blur and stronger compression: on fountain-P11 it leaves about 10% of the day
+# SIFT keypoints and the coarse stage's pose loses the finest thresholds on one of three.
+NIGHT_PRESETS: dict[str, NightSettings] = {
+    "moderate": NightSettings(),
+    "dark": NightSettings(exposure=0.2, blur_sigma_px=1.0, jpeg_quality=35),
+}
+
+
 def image_rng(seed: int, name: str) -> np.random.Generator:
     """A generator seeded from (seed, image name), so results do not depend on image order."""
     digest = hashlib.sha256(f"{seed}\0{name}".encode()).digest()

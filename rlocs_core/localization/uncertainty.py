@@ -7,7 +7,6 @@ import numpy as np
 
 from rlocs_core.geometry import position_error, rotation_error_deg
 from rlocs_core.interfaces import PoseSolver
-from rlocs_core.localization.candidates import solve
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import PoseFit, Uncertainty
 from rlocs_core.recipe import RefinementSettings
@@ -22,6 +21,8 @@ def pose_uncertainty(fit: PoseFit, query: Query, solver: PoseSolver, scene_map: 
 
     Subsets are drawn from the fit's inliers: the outliers are what RANSAC already
     rejected, and the spread should measure how well the supporting matches pin the pose.
+    So each sub-pose is the solver's least-squares ``refine`` from the current pose, with no
+    RANSAC: 24 sub-poses then cost milliseconds, not a RANSAC run each.
     """
     inliers = fit.inliers
     positions, rotations = [], []
@@ -30,12 +31,14 @@ def pose_uncertainty(fit: PoseFit, query: Query, solver: PoseSolver, scene_map: 
         if size < MIN_SUBSET:
             continue
         for _ in range(settings.samples_per_fraction):
-            chosen = rng.choice(len(inliers), size, replace=False)
-            sub = solve(solver, query, inliers.subset(chosen), scene_map)
+            chosen = inliers.subset(rng.choice(len(inliers), size, replace=False))
+            sub = solver.refine(query.points2d(chosen.keypoints),
+                                scene_map.points3d[chosen.points], query.camera,
+                                fit.cam_from_world)
             if sub is None:
                 continue
-            positions.append(position_error(sub.cam_from_world, fit.cam_from_world))
-            rotations.append(rotation_error_deg(sub.cam_from_world, fit.cam_from_world))
+            positions.append(position_error(sub, fit.cam_from_world))
+            rotations.append(rotation_error_deg(sub, fit.cam_from_world))
     if not positions:
         return Uncertainty(float("inf"), float("inf"), float("inf"), 0)
     # The median deviation, not the RMS: a sub-PnP on a few matches now and then lands on
