@@ -33,7 +33,7 @@ def coarse_pose(query: Query, candidates: list[Candidate], settings: CoarseSetti
         return CoarseOutcome(fit, None if fit else "no_pose")
     solve_candidates(candidates, solver, query, scene_map, settings.min_candidate_inliers)
     winner = cluster_candidates(candidates, settings.clustering)
-    reranked = [c.name for c in (rerank(candidates) if settings.rerank else candidates)]
+    reranked = [c.name for c in rerank(candidates)] if settings.rerank else []
     if not any(c.verified for c in candidates):
         return CoarseOutcome(None, "no_candidate_pose", reranked=reranked)
     if winner is None:
