@@ -9,3 +9,4 @@ localization:
     clustering: {method: dbscan}
     rerank: false
   refinement: {enabled: false}
+observation_filters: []

@@ -9,3 +9,4 @@ localization:
     clustering: {method: dbscan}
     rerank: true
   refinement: {enabled: false}
+observation_filters: []

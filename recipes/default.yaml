@@ -1,9 +1,10 @@
-# The default offline recipe: classical components, no learned weights.
-# SIFT (RootSIFT) local features, mutual nearest neighbours with a ratio test, DenseVLAD
-# retrieval with a codebook fitted on the mapping images, pycolmap LO-RANSAC PnP with
-# non-linear refinement. See docs/recipes.md for every key.
+# The default offline recipe: the RLOCS pipeline with classical components, no learned
+# weights. SIFT (RootSIFT) local features, mutual nearest neighbours with a ratio test,
+# DenseVLAD retrieval with a codebook fitted on the mapping images, pycolmap LO-RANSAC PnP;
+# FM-PnP per candidate + DBSCAN + re-ranking (Modules II-III), then iterative refinement
+# with the geometric observation constraints (Module IV). See docs/recipes.md for every key.
 name: default
-description: Offline RLOCS baseline (SIFT + MNN + DenseVLAD + LO-RANSAC PnP), no OC.
+description: Offline RLOCS (SIFT + MNN + DenseVLAD + LO-RANSAC), coarse stage + OC refinement.
 
 local_feature:
   plugin: sift
@@ -39,6 +40,19 @@ localization:
   retrieval_top_k: 3
   min_inliers: 12
   match_triangulated_only: true
+  coarse:
+    pose: per_candidate
+    clustering: {method: dbscan, position_scale_m: 1.0, rotation_scale_deg: 10.0}
+    rerank: true
+  refinement:
+    enabled: true
+    max_iterations: 4
+    point_descriptors: medoid
+    search_radius_px: 16.0
+
+observation_filters:
+  - plugin: visibility_cone
+  - plugin: reprojection
 
 evaluation:
   thresholds: [[0.25, 2.0], [0.5, 5.0], [5.0, 10.0]]

@@ -1,16 +1,29 @@
-"""Cache of local features under a key of (image file, plugin, params), so re-runs resume."""
+"""Cache of local features, so re-runs resume.
+
+An entry is keyed by the image file (path, size, modification time) and by everything the
+features depend on: the plugin, its package and version, its params, a digest of the
+source of its module (an edited plugin in a checkout keeps its version number) and the
+identity of its weights. Entries carry a checksum; a damaged one is recomputed, with a
+``DamagedCacheWarning``.
+"""
 
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from rlocs_core.errors import DamagedCacheWarning
 from rlocs_core.features import DescriptorMetric, Features
+from rlocs_core.interfaces import Plugin
+
+_ARRAYS = ("keypoints", "scores", "descriptors")
 
 
 def default_cache_dir() -> Path:
@@ -21,12 +34,53 @@ def default_cache_dir() -> Path:
     return base / "rlocs"
 
 
+def file_digest(path: Path | str) -> str:
+    """SHA-256 of a file's bytes (for a plugin's ``weights_identity``)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def source_digest(cls: type) -> str | None:
+    """SHA-256 of the source file that defines ``cls``; None where there is none."""
+    try:
+        source = inspect.getsourcefile(cls)
+    except TypeError:  # built-in or compiled
+        return None
+    return file_digest(source) if source and Path(source).is_file() else None
+
+
+def feature_cache_identity(plugin: Plugin, identity: dict[str, Any]) -> dict[str, Any]:
+    """The key of ``plugin``'s cache entries: its recorded ``identity`` (plugin, package,
+    version, params) plus the digest of its source and its weights identity."""
+    return {**identity, "source": source_digest(type(plugin)),
+            "weights": plugin.weights_identity()}
+
+
+def _checksum(arrays: dict[str, np.ndarray], metric: str) -> str:
+    digest = hashlib.sha256(metric.encode())
+    for name in _ARRAYS:
+        array = np.ascontiguousarray(arrays[name])
+        digest.update(f"{name}|{array.dtype.str}|{array.shape}".encode())
+        digest.update(array.tobytes())
+    return digest.hexdigest()
+
+
 class FeatureCache:
     """Features of one extractor configuration; ``None`` root disables caching."""
 
     def __init__(self, root: Path | None, identity: dict[str, Any]) -> None:
-        digest = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:20]
+        digest = hashlib.sha256(
+            json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()[:20]
         self.directory = None if root is None else Path(root) / identity["plugin"] / digest
+
+    @classmethod
+    def for_plugin(cls, root: Path | None, plugin: Plugin, identity: dict[str, Any]
+                   ) -> FeatureCache:
+        """The cache of ``plugin`` with its recorded ``identity`` (``feature_cache_identity``)."""
+        return cls(root, feature_cache_identity(plugin, identity))
 
     def _entry(self, image_path: Path) -> Path | None:
         if self.directory is None:
@@ -37,22 +91,32 @@ class FeatureCache:
         return self.directory / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.npz"
 
     def load(self, image_path: Path) -> Features | None:
+        """The cached features of the image, or None (absent, or damaged: then removed)."""
         entry = self._entry(image_path)
         if entry is None or not entry.is_file():
             return None
         try:
             with np.load(entry) as data:
-                return Features(data["keypoints"], data["scores"], data["descriptors"],
-                                DescriptorMetric(str(data["metric"])))
-        except (OSError, ValueError, KeyError):
-            return None  # a damaged entry is recomputed, not trusted
+                arrays = {name: data[name] for name in _ARRAYS}
+                metric, checksum = str(data["metric"]), str(data["checksum"])
+            if checksum != _checksum(arrays, metric):
+                raise ValueError("checksum mismatch")
+            return Features(*(arrays[name] for name in _ARRAYS), DescriptorMetric(metric))
+        except Exception as error:  # zip, numpy and enum errors alike: never trust it
+            warnings.warn(f"feature cache entry {entry} for {image_path} is damaged ({error}); "
+                          "recomputing it", DamagedCacheWarning, stacklevel=2)
+            entry.unlink(missing_ok=True)
+            return None
 
     def store(self, image_path: Path, features: Features) -> None:
+        """Write the image's features (atomically: a reader never sees half an entry)."""
         entry = self._entry(image_path)
         if entry is None:
             return
         entry.parent.mkdir(parents=True, exist_ok=True)
         temporary = entry.with_name(f".{entry.stem}.tmp-{os.getpid()}.npz")
-        np.savez(temporary, keypoints=features.keypoints, scores=features.scores,
-                 descriptors=features.descriptors, metric=features.metric.value)
+        arrays = {"keypoints": features.keypoints, "scores": features.scores,
+                  "descriptors": features.descriptors}
+        np.savez(temporary, **arrays, metric=features.metric.value,
+                 checksum=_checksum(arrays, features.metric.value))
         os.replace(temporary, entry)

@@ -22,9 +22,18 @@ from rlocs_core.workflows import (
 )
 
 
-def _add_recipe_arguments(parser: argparse.ArgumentParser, recipe_default: Path | None = None):
+def _add_recipe_arguments(
+    parser: argparse.ArgumentParser, recipe_default: Path | None = None,
+    recipe_help: str = "the recipe YAML file, or the name of a shipped one (default)",
+) -> None:
+    """The recipe, as RECIPE or --recipe RECIPE, and --set overrides."""
     if recipe_default is None:
-        parser.add_argument("recipe", type=Path, help="the recipe YAML file")
+        # Positional for the invocations in use; optional, so that --recipe also works and
+        # `localize` can default to the map's recipe.
+        parser.add_argument("recipe", type=Path, nargs="?", default=None, metavar="RECIPE",
+                            help=recipe_help)
+        parser.add_argument("--recipe", dest="recipe_option", type=Path, default=None,
+                            metavar="RECIPE", help="the same, as an option")
     else:
         parser.add_argument("--recipe", type=Path, default=recipe_default,
                             help=f"the recipe YAML file (default: {recipe_default})")
@@ -93,7 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Write trajectories.txt (kapture), results_ltvl.txt, queries.json (one "
                     "record per query) and localization.json to --out.",
     )
-    _add_recipe_arguments(localize)
+    _add_recipe_arguments(localize, recipe_help="the recipe YAML file (default: the map's "
+                          "own, MAP/rlocs/recipe.yaml)")
     localize.add_argument("--map", type=Path, required=True, help="map directory")
     localize.add_argument("--query", type=Path, required=True, help="kapture query session")
     localize.add_argument("--out", type=Path, required=True, help="results directory to write")
@@ -142,8 +152,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _merge_recipe_arguments(parser: argparse.ArgumentParser, args: Any) -> None:
+    """RECIPE and --recipe RECIPE are one argument: keep whichever was given."""
+    option = getattr(args, "recipe_option", None)
+    if option is None:
+        return
+    if args.recipe is not None:
+        parser.error(f"the recipe is given twice ({args.recipe} and --recipe {option}); "
+                     "give it once")
+    args.recipe = option
+
+
 def main(argv: list[str] | None = None) -> int:
-    args: Any = build_parser().parse_args(argv)
+    """Run the command line; returns the exit status (2 for an error the user can fix)."""
+    parser = build_parser()
+    args: Any = parser.parse_args(argv)
+    _merge_recipe_arguments(parser, args)
     try:
         args.handler(args)
     except RlocsError as error:

@@ -15,3 +15,12 @@ class PluginError(RlocsError):
 
 class InputError(RlocsError):
     """An input dataset, image or map is missing, unreadable or inconsistent."""
+
+
+class OutputError(RlocsError):
+    """An output directory cannot be written, or writing it would destroy something that is
+    not an earlier rlocs output (an input, the current directory, a user's files)."""
+
+
+class DamagedCacheWarning(UserWarning):
+    """A cache entry failed its checksum or could not be read; it is recomputed."""

@@ -5,20 +5,20 @@ from __future__ import annotations
 from rlocs_core.cache import FeatureCache
 from rlocs_core.executor import Executor
 from rlocs_core.features import Features
-from rlocs_core.images import read_image
 from rlocs_core.interfaces import LocalFeature
-from rlocs_core.sessions import SessionImage
+from rlocs_core.sessions import SessionImage, read_session_image
 
 
 def extract_features(
     images: list[SessionImage], extractor: LocalFeature, cache: FeatureCache,
     executor: Executor, description: str = "local features",
 ) -> dict[str, Features]:
+    """Features of every image by name, from the cache where it has them."""
     def one(image: SessionImage) -> Features:
         cached = cache.load(image.path)
         if cached is not None:
             return cached
-        features = extractor.extract(read_image(image.path))
+        features = extractor.extract(read_session_image(image))
         cache.store(image.path, features)
         return features
 

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from rlocs_core.errors import InputError
+
+if TYPE_CHECKING:
+    from rlocs_core.geometry import Camera
 
 
 def read_image(path: Path) -> np.ndarray:
@@ -21,6 +25,21 @@ def read_image(path: Path) -> np.ndarray:
     if image is None:
         raise InputError(f"image {path} cannot be decoded as an image; replace the file")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def check_image_size(pixels: np.ndarray, camera: Camera, path: Path | str) -> None:
+    """An ``InputError`` unless the image has the size its camera declares.
+
+    Intrinsics are in pixels of that size: an image scaled after calibration would still
+    be localized, confidently and wrongly, so a mismatch is an error, not a warning.
+    """
+    height, width = pixels.shape[:2]
+    if (width, height) != (camera.width, camera.height):
+        raise InputError(
+            f"image {path} is {width}x{height} pixels, but its camera in sensors.txt is "
+            f"{camera.width}x{camera.height}; give sensors.txt the images' size (and "
+            "intrinsics scaled to it) or use the images the camera was calibrated for"
+        )
 
 
 def _looks_complete(data: np.ndarray) -> bool:

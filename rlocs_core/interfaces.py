@@ -9,7 +9,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
@@ -33,6 +33,19 @@ class Plugin(ABC):
 
     def __init__(self, params: BaseModel | None = None) -> None:
         self.params = params if params is not None else self.Params()
+
+    def weights_identity(self) -> str | None:
+        """What identifies the weights this instance loaded (e.g. a digest of the file:
+        ``rlocs_core.cache.file_digest``), or None for a plugin without weights. Cached
+        results are keyed by it, so new weights never meet features of the old ones."""
+        return None
+
+    @classmethod
+    def contract_params(cls) -> dict[str, Any] | str:
+        """The params the contract suite builds this plugin with (``{}``: the defaults), or
+        why it cannot run the generic contract (a str, e.g. "needs a weights file: set
+        MYNET_WEIGHTS"), which skips it. See ``rlocs_core.testing.contract_instance``."""
+        return {}
 
 
 class LocalFeature(Plugin):

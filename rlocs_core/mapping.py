@@ -22,18 +22,31 @@ from rlocs_core.errors import InputError
 from rlocs_core.executor import Executor
 from rlocs_core.extraction import extract_features
 from rlocs_core.features import Features, Matches
-from rlocs_core.images import read_image
+from rlocs_core.geometry import Pose
 from rlocs_core.interfaces import GlobalDescriptor, Matcher, Segmenter
 from rlocs_core.observation_constraints import point_attributes, sample_labels
-from rlocs_core.outputs import atomic_directory
+from rlocs_core.outputs import atomic_directory, check_output_directory
 from rlocs_core.point_attributes import TRACK_LENGTH
 from rlocs_core.recipe import Recipe, recipe_snapshot, snapshot_to_yaml
 from rlocs_core.registry import Registry, default_registry
 from rlocs_core.retrieval import pose_proximity_pairs, retrieval_pairs
 from rlocs_core.scene_map import MapImage, SceneMap, Tracks, descriptors_at
-from rlocs_core.sessions import IMAGES_DIR, Session, SessionImage, read_session
+from rlocs_core.sessions import (
+    IMAGES_DIR,
+    TRAJECTORIES_FILE,
+    Session,
+    SessionImage,
+    read_session,
+    read_session_image,
+)
 from rlocs_core.triangulation import TriangulatedPoints, TriangulationInput, triangulate
 from rlocs_core.two_view import epipolar_inliers
+
+# Poses of the right convention explain 7-70x more verified matches than their inverses
+# (Strecha scenes, synthetic street), so inverses explaining twice as many is a clear sign
+# of camera-to-world poses; the floor keeps a handful of chance matches from deciding.
+POSE_CONVENTION_RATIO = 2.0
+POSE_CONVENTION_MIN_MATCHES = 15
 
 
 @dataclass(frozen=True)
@@ -51,6 +64,7 @@ def build_map(
 ) -> tuple[SceneMap, MappingReport]:
     """Build the map of ``mapping_dir`` and write it to ``out_dir`` (replaced when complete)."""
     registry = registry or default_registry()
+    check_output_directory(out_dir, [mapping_dir])  # before the work, not after
     session = read_session(Path(mapping_dir), require_poses=True)
     components = Components.from_recipe(recipe, registry)
     executor = Executor(recipe.execution.workers, show_progress)
@@ -58,7 +72,8 @@ def build_map(
     with _stage(seconds, "extraction"):
         features = extract_features(
             session.images, components.local_feature,
-            FeatureCache(cache_root, components.identities["local_feature"]), executor,
+            FeatureCache.for_plugin(cache_root, components.local_feature,
+                                    components.identities["local_feature"]), executor,
             "mapping features",
         )
     with _stage(seconds, "global_descriptors"):
@@ -88,7 +103,7 @@ def build_map(
         manifest=_manifest(recipe, session, components, len(points.points3d)),
         recipe_yaml=snapshot_to_yaml(recipe_snapshot(recipe, registry)),
     )
-    with atomic_directory(Path(out_dir)) as staging:
+    with atomic_directory(Path(out_dir), [mapping_dir]) as staging:
         scene_map.save(staging)
     return scene_map, _report(scene_map, len(index_pairs), seconds)
 
@@ -118,7 +133,7 @@ def _global_descriptors(
     if descriptor.requires_fit:
         descriptor.fit(_images_of(session))
     return np.stack(list(executor.map(
-        lambda image: descriptor.describe_named(image.name, read_image(image.path)),
+        lambda image: descriptor.describe_named(image.name, read_session_image(image)),
         session.images, "global descriptors",
     ))).astype(np.float32)
 
@@ -137,22 +152,44 @@ def _verified_matches(
     recipe: Recipe, session: Session, matcher: Matcher, features: dict[str, Features],
     index_pairs: list[tuple[int, int]], executor: Executor,
 ) -> dict[tuple[str, str], Matches]:
-    """Matches of each pair that agree with the known poses' epipolar geometry."""
+    """Matches of each pair that agree with the known poses' epipolar geometry.
 
-    def verified(pair: tuple[int, int]) -> Matches:
+    Each pair is also checked against the inverted poses: camera-to-world poses read as
+    world-to-camera still give a map (a few chance points) that localizes queries
+    confidently and wrongly, so they must be caught here.
+    """
+
+    def verified(pair: tuple[int, int]) -> tuple[Matches, int]:
         first, second = session.images[pair[0]], session.images[pair[1]]
         matches = matcher.match(features[first.name], features[second.name])
-        return epipolar_inliers(
-            features[first.name].keypoints, first.camera, session.poses[first.name],
-            features[second.name].keypoints, second.camera, session.poses[second.name],
-            matches, recipe.mapping.max_epipolar_error_px,
-        )
+
+        def agreeing(pose1: Pose, pose2: Pose) -> Matches:
+            return epipolar_inliers(
+                features[first.name].keypoints, first.camera, pose1,
+                features[second.name].keypoints, second.camera, pose2,
+                matches, recipe.mapping.max_epipolar_error_px,
+            )
+
+        pose1, pose2 = session.poses[first.name], session.poses[second.name]
+        return agreeing(pose1, pose2), len(agreeing(pose1.inverse(), pose2.inverse()))
 
     names = [image.name for image in session.images]
-    return dict(zip(
-        ((names[i], names[j]) for i, j in index_pairs),
-        executor.map(verified, index_pairs, "mapping pairs"), strict=True,
-    ))
+    results = list(executor.map(verified, index_pairs, "mapping pairs"))
+    _check_pose_convention(session, sum(len(matches) for matches, _ in results),
+                           sum(count for _, count in results))
+    return {(names[i], names[j]): matches
+            for (i, j), (matches, _) in zip(index_pairs, results, strict=True)}
+
+
+def _check_pose_convention(session: Session, given: int, inverted: int) -> None:
+    """Stop when the inverted poses explain far more matches than the poses as given."""
+    if inverted > POSE_CONVENTION_RATIO * max(given, POSE_CONVENTION_MIN_MATCHES):
+        raise InputError(
+            f"mapping {session.root}: {given} matches agree with the poses of "
+            f"{session.root / TRAJECTORIES_FILE}, {inverted} with their inverses: the poses "
+            "look camera-to-world, but kapture and rlocs take world-to-camera poses "
+            "(x_cam = R x_world + t); invert every pose"
+        )
 
 
 def _triangulate(
@@ -188,7 +225,7 @@ def _observation_labels(
     """The label under every triangulated keypoint, in ``Tracks`` order (image-major)."""
 
     def labels_of(image: SessionImage) -> np.ndarray:
-        pixels = read_image(image.path)
+        pixels = read_session_image(image)
         label_map = np.asarray(segmenter.segment_named(image.name, pixels))
         if label_map.shape != pixels.shape[:2]:
             raise InputError(
@@ -232,4 +269,4 @@ def _manifest(
 
 def _images_of(session: Session) -> Iterator[np.ndarray]:
     for image in session.images:
-        yield read_image(image.path)
+        yield read_session_image(image)

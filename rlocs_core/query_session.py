@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -13,11 +14,18 @@ from rlocs_core import __version__
 from rlocs_core.executor import Executor
 from rlocs_core.geometry import Pose
 from rlocs_core.localization import Localizer, QueryResult
-from rlocs_core.outputs import atomic_directory, write_json, write_text
+from rlocs_core.outputs import atomic_directory, check_output_directory, write_json, write_text
 from rlocs_core.recipe import Recipe, recipe_snapshot, snapshot_to_yaml
 from rlocs_core.registry import Registry, default_registry
 from rlocs_core.scene_map import load_map
-from rlocs_core.sessions import RecordKey, Session, read_session, trajectories_to_kapture
+from rlocs_core.sessions import (
+    RecordKey,
+    Session,
+    SessionImage,
+    read_session,
+    read_session_image,
+    trajectories_to_kapture,
+)
 
 TRAJECTORIES = "trajectories.txt"
 LTVL_RESULTS = "results_ltvl.txt"
@@ -56,16 +64,30 @@ def localize_session(
 ) -> LocalizationRun:
     """Localize every image of ``query_dir`` against the map; write results to ``out_dir``."""
     registry = registry or default_registry()
+    inputs = [Path(map_dir), Path(query_dir)]
+    check_output_directory(out_dir, inputs)  # before the work, not after
     session = read_session(Path(query_dir), require_poses=False)
     start = time.perf_counter()
     localizer = Localizer(load_map(Path(map_dir)), recipe, registry)
     map_load_seconds = time.perf_counter() - start
     executor = Executor(recipe.execution.workers, show_progress)
-    results = list(executor.map(localizer.localize_file, session.images, "queries"))
+    results = list(executor.map(partial(_localize_checked, localizer), session.images,
+                                "queries"))
     run = LocalizationRun(session, results, map_load_seconds)
-    with atomic_directory(Path(out_dir)) as staging:
+    with atomic_directory(Path(out_dir), inputs) as staging:
         write_results(run, staging, recipe_snapshot(recipe, registry), Path(map_dir))
     return run
+
+
+def _localize_checked(localizer: Localizer, image: SessionImage) -> QueryResult:
+    """Localize one query once its pixels are known to have its camera's size.
+
+    The Localizer takes the camera's word for the image size, and a query scaled after
+    calibration would come back "localized", metres off; reading the image here costs a
+    second decode per query, outside the timed stages.
+    """
+    read_session_image(image)
+    return localizer.localize_file(image)
 
 
 def write_results(run: LocalizationRun, out: Path, snapshot: dict[str, Any], map_dir: Path):

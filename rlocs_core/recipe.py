@@ -7,6 +7,7 @@ whose ``plugin`` changes takes only the params the child gives.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
 
@@ -18,6 +19,7 @@ from pydantic import (
     PositiveFloat,
     PositiveInt,
     ValidationError,
+    field_validator,
     model_validator,
 )
 
@@ -41,6 +43,8 @@ OPTIONAL_STAGES = ("segmenter",)
 # The list of ObservationFilters of Module IV: recipe key and plugin kind.
 FILTERS_KEY = "observation_filters"
 FILTER_KIND = "observation_filter"
+# The key under which a snapshot records plugin versions; ignored when a snapshot is loaded.
+SNAPSHOT_VERSIONS_KEY = "versions"
 
 
 class _Strict(BaseModel):
@@ -122,11 +126,12 @@ class RefinementSettings(_Strict):
     rotation_scale_deg: PositiveFloat = 0.5
     seed: int = 0
 
-    @model_validator(mode="after")
-    def _fractions_in_range(self) -> RefinementSettings:
-        if any(not 0.0 < f < 1.0 for f in self.subset_fractions):
-            raise ValueError(f"subset_fractions must lie in (0, 1), got {self.subset_fractions}")
-        return self
+    @field_validator("subset_fractions")
+    @classmethod
+    def _fractions_in_range(cls, fractions: list[float]) -> list[float]:
+        if any(not 0.0 < f < 1.0 for f in fractions):
+            raise ValueError("each share must lie strictly between 0 and 1")
+        return fractions
 
 
 class LocalizationSettings(_Strict):
@@ -184,32 +189,52 @@ def load_recipe(
     raw = _read_with_parents(path, chain=())
     for override in overrides:
         _apply_override(raw, override)
+    blame = _blame(path, overrides)
     try:
         recipe = Recipe.model_validate(raw)
     except ValidationError as error:
-        raise RecipeError(format_validation_error(error, str(path), Recipe)) from None
+        raise RecipeError(format_validation_error(error, blame, Recipe)) from None
     registry = registry or default_registry()
     for stage, component in recipe.components().items():
-        _resolve_component(registry, COMPONENT_KINDS[stage], stage, component, path)
+        _resolve_component(registry, COMPONENT_KINDS[stage], stage, component, blame)
     for where, component in recipe.filters():
-        _resolve_component(registry, FILTER_KIND, where, component, path)
+        _resolve_component(registry, FILTER_KIND, where, component, blame)
     return recipe
 
 
+def _blame(path: Path, overrides: list[str] | tuple[str, ...]) -> Callable[[str], str]:
+    """Who set the value at a dotted key path: the last ``--set`` on that path (or on a
+    mapping around it, or inside it), else the recipe file."""
+    keys = [(override, override.partition("=")[0].split(".")) for override in overrides]
+
+    def source(location: str) -> str:
+        parts = location.replace("[", ".").replace("]", "").split(".")
+        for override, key in reversed(keys):
+            common = min(len(key), len(parts))
+            if key[:common] == parts[:common]:
+                return f"--set {override}"
+        return str(path)
+
+    return source
+
+
 def _resolve_component(
-    registry: Registry, kind: str, where: str, component: Component, path: Path
+    registry: Registry, kind: str, where: str, component: Component,
+    blame: Callable[[str], str],
 ) -> None:
     """Check the plugin exists and replace its params by the validated, complete ones."""
     try:
-        registry.get(kind, component.plugin)
+        info = registry.get(kind, component.plugin)
     except PluginError as error:
-        raise RecipeError(f"{path}: {where}.plugin: {error}") from None
+        raise RecipeError(f"{blame(f'{where}.plugin')}: {where}.plugin: {error}") from None
     try:
-        params = registry.validate_params(
-            kind, component.plugin, component.params, f"{path}: {where}.params"
-        )
-    except PluginError as error:
-        raise RecipeError(str(error)) from None
+        params = info.cls.Params.model_validate(component.params)
+    except ValidationError as error:
+        # Validated here rather than by the registry, to name each key's own source.
+        raise RecipeError(format_validation_error(
+            error, lambda key: f"{blame(f'{where}.params.{key}')}: {where}.params",
+            info.cls.Params,
+        )) from None
     component.params = params.model_dump(mode="json")
 
 
@@ -234,13 +259,13 @@ def recipe_snapshot(recipe: Recipe, registry: Registry | None = None) -> dict[st
     """The resolved recipe plus the package and version of every plugin and of rlocs."""
     registry = registry or default_registry()
     snapshot = recipe.model_dump(mode="json")
-    snapshot["versions"] = {"rlocs": __version__}
+    snapshot[SNAPSHOT_VERSIONS_KEY] = versions = {"rlocs": __version__}
     for stage, component in recipe.components().items():
         info = registry.get(COMPONENT_KINDS[stage], component.plugin)
-        snapshot["versions"][stage] = {"package": info.package, "version": info.version}
+        versions[stage] = {"package": info.package, "version": info.version}
     for where, component in recipe.filters():
         info = registry.get(FILTER_KIND, component.plugin)
-        snapshot["versions"][where] = {"package": info.package, "version": info.version}
+        versions[where] = {"package": info.package, "version": info.version}
     return snapshot
 
 
@@ -261,6 +286,10 @@ def _read_with_parents(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
         raise RecipeError(f"{path}: not valid YAML: {error}") from None
     if not isinstance(data, dict):
         raise RecipeError(f"{path}: a recipe must be a mapping of keys, got {type(data).__name__}")
+    # A snapshot (a map's rlocs/recipe.yaml) records the plugin versions that made it: a
+    # record, not a setting, so it is ignored and the snapshot loads as a recipe.
+    if isinstance(data.get(SNAPSHOT_VERSIONS_KEY), dict):
+        del data[SNAPSHOT_VERSIONS_KEY]
     parent_name = data.pop("extends", None)
     if parent_name is None:
         return data
@@ -291,8 +320,14 @@ def _apply_override(raw: dict[str, Any], override: str) -> None:
     *parents, leaf = key.split(".")
     target = raw
     for part in parents:
-        target = target.setdefault(part, {})
+        if target.get(part) is None:  # absent, or an optional stage set to null
+            target[part] = {}
+        target = target[part]
         if not isinstance(target, dict):
             raise RecipeError(f"--set {override!r}: {part} is not a mapping")
-    update = {leaf: yaml.safe_load(value)}
+    try:
+        update = {leaf: yaml.safe_load(value)}
+    except yaml.YAMLError as error:
+        problem = " ".join(str(error).split())
+        raise RecipeError(f"--set {override!r}: the value is not valid YAML: {problem}") from None
     target.update(_merge(target, update))

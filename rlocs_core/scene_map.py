@@ -8,10 +8,10 @@ kapture has no slot for. See docs/data-formats.md.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import kapture
 import kapture.io.csv as kcsv
@@ -21,9 +21,9 @@ import numpy as np
 from rlocs_core.errors import InputError
 from rlocs_core.features import Features
 from rlocs_core.geometry import Camera, Pose
-from rlocs_core.outputs import write_json, write_text
-from rlocs_core.point_attributes import DESCRIPTOR_SOURCE
-from rlocs_core.sessions import RecordKey, read_session, trajectories_to_kapture
+from rlocs_core.outputs import MARKER, write_json, write_text
+from rlocs_core.point_attributes import DESCRIPTOR_SOURCE, TRACK_LENGTH
+from rlocs_core.sessions import RECORDS_FILE, RecordKey, read_session, trajectories_to_kapture
 
 MAP_FORMAT_VERSION = 2  # 2: cone_aperture_deg, semantic votes, descriptor_source
 MANIFEST = Path("rlocs") / "manifest.json"
@@ -32,6 +32,11 @@ GLOBAL_STATE = Path("rlocs") / "global_descriptor_state.npz"
 POINT_ATTRIBUTES = Path("rlocs") / "point_attributes.npz"
 KEYPOINT_SCORES = Path("rlocs") / "keypoint_scores.npz"
 RECONSTRUCTION = Path("reconstruction")
+POINTS3D = RECONSTRUCTION / "points3d.txt"
+OBSERVATIONS = RECONSTRUCTION / "observations.txt"
+# The manifest's record of every other file's size in bytes.
+FILES_KEY = "files"
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -152,7 +157,9 @@ class SceneMap:
         np.savez(root / GLOBAL_STATE, **self.global_state)
         np.savez(root / POINT_ATTRIBUTES, **self.point_attributes)
         write_text(root / RECIPE_SNAPSHOT, self.recipe_yaml)
-        write_json(root / MANIFEST, {"format_version": MAP_FORMAT_VERSION, **self.manifest})
+        # Last, so that the sizes cover every file (and a map without a manifest is unfinished).
+        write_json(root / MANIFEST, {"format_version": MAP_FORMAT_VERSION, **self.manifest,
+                                     FILES_KEY: _file_sizes(root)})
 
     def _save_session(self, root: Path) -> None:
         sensors = kapture.Sensors()
@@ -213,7 +220,7 @@ class SceneMap:
 
     def _save_points(self, root: Path) -> None:
         points = kapture.Points3d(np.hstack([self.points3d, self.colors.astype(np.float64)]))
-        kcsv.points3d_to_file(str(root / RECONSTRUCTION / "points3d.txt"), points)
+        kcsv.points3d_to_file(str(root / POINTS3D), points)
         observations = kapture.Observations()
         keypoints_type = self.local_feature_type
         for image in self.images:
@@ -221,7 +228,7 @@ class SceneMap:
             for keypoint_id in np.flatnonzero(ids >= 0):
                 observations.add(int(ids[keypoint_id]), keypoints_type, image.name,
                                  int(keypoint_id))
-        kcsv.observations_to_file(str(root / RECONSTRUCTION / "observations.txt"), observations)
+        kcsv.observations_to_file(str(root / OBSERVATIONS), observations)
 
 
 def _write_array(path: str, array: np.ndarray) -> None:
@@ -230,66 +237,202 @@ def _write_array(path: str, array: np.ndarray) -> None:
 
 
 def load_map(root: Path) -> SceneMap:
-    """Read a map written by ``SceneMap.save``; errors say which file is missing or bad."""
+    """Read a map written by ``SceneMap.save``; a missing, cut or damaged file is an
+    ``InputError`` that names it."""
     root = Path(root)
-    manifest_path = root / MANIFEST
-    if not manifest_path.is_file():
-        raise InputError(f"{root} is not an rlocs map: {MANIFEST} is missing; build one with "
-                         "`rlocs map`")
-    manifest = json.loads(manifest_path.read_text())
-    if manifest.get("format_version") != MAP_FORMAT_VERSION:
-        raise InputError(f"{manifest_path}: map format {manifest.get('format_version')} is not "
-                         f"{MAP_FORMAT_VERSION}; rebuild the map with this version of rlocs")
+    manifest = _read_manifest(root)
+    _check_file_sizes(root, manifest)
     session = read_session(root, require_poses=True, check_images=False)
     images = [
         MapImage(image.name, image.key, image.camera, session.poses[image.name])
         for image in session.images
     ]
-    keypoints_type = manifest["local_feature"]["plugin"]
-    global_type = manifest["global_descriptor"]["plugin"]
-    descriptors_config = kcsv.descriptors_config_from_file(
-        str(root / RECONSTRUCTION / "descriptors" / keypoints_type / "descriptors.txt")
-    )
-    global_config = kcsv.global_features_config_from_file(
-        str(root / RECONSTRUCTION / "global_features" / global_type / "global_features.txt")
-    )
-    with np.load(root / KEYPOINT_SCORES) as scores_file:
-        scores = {name: scores_file[name] for name in scores_file.files}
-    features: dict[str, Features] = {}
-    global_rows = []
-    for image in images:
-        keypoints = kfeatures.image_keypoints_from_file(
-            kfeatures.get_keypoints_fullpath(keypoints_type, str(root), image.name), np.float32, 2
-        )
-        descriptors = kfeatures.image_descriptors_from_file(
-            kfeatures.get_descriptors_fullpath(keypoints_type, str(root), image.name),
-            np.float32, descriptors_config.dsize,
-        )
-        features[image.name] = Features(keypoints, scores[image.name], descriptors)
-        global_rows.append(kfeatures.image_global_features_from_file(
-            kfeatures.get_global_features_fullpath(global_type, str(root), image.name),
-            np.float32, global_config.dsize,
-        ).reshape(-1))
-    points = kcsv.points3d_from_file(str(root / RECONSTRUCTION / "points3d.txt"))
-    point_ids = {image.name: np.full(len(features[image.name]), -1, np.int64) for image in images}
-    observations = kcsv.observations_from_file(str(root / RECONSTRUCTION / "observations.txt"))
-    for point_id, keypoints_kind in observations.key_pairs():
-        for image_name, keypoint_id in observations[point_id, keypoints_kind]:
-            point_ids[image_name][keypoint_id] = point_id
-    with np.load(root / GLOBAL_STATE) as state_file:
-        global_state = {key: state_file[key] for key in state_file.files}
-    with np.load(root / POINT_ATTRIBUTES) as attributes_file:
-        point_attributes = {key: attributes_file[key] for key in attributes_file.files}
-    points = np.asarray(points)
+    if len(images) != manifest["num_images"]:
+        raise _damaged(root, RECORDS_FILE, f"it lists {len(images)} images, the manifest "
+                       f"{manifest['num_images']}")
+    features = _read_features(root, manifest["local_feature"]["plugin"], images)
+    points = _map_file(root, POINTS3D, lambda path: np.asarray(
+        kcsv.points3d_from_file(str(path)), np.float64).reshape(-1, 6))
+    if len(points) != manifest["num_points"]:
+        raise _damaged(root, POINTS3D, f"it holds {len(points)} points, the manifest "
+                       f"{manifest['num_points']}")
+    point_attributes = _map_file(root, POINT_ATTRIBUTES, _read_npz)
     return SceneMap(
         images=images,
         features=features,
-        global_descriptors=np.stack(global_rows).astype(np.float32),
-        points3d=points[:, :3].astype(np.float64),
+        global_descriptors=_read_global_descriptors(
+            root, manifest["global_descriptor"]["plugin"], images),
+        points3d=points[:, :3].copy(),
         colors=points[:, 3:6].astype(np.uint8),
-        point_ids=point_ids,
+        point_ids=_read_observations(root, images, features, point_attributes, len(points)),
         point_attributes=point_attributes,
-        global_state=global_state,
+        global_state=_map_file(root, GLOBAL_STATE, _read_npz),
         manifest=manifest,
-        recipe_yaml=(root / RECIPE_SNAPSHOT).read_text(),
+        recipe_yaml=_map_file(root, RECIPE_SNAPSHOT, Path.read_text),
     )
+
+
+def _map_file(root: Path, relative: Path, read: Callable[[Path], T]) -> T:
+    """``read(root / relative)``; a missing or unreadable file is an error naming it."""
+    path = root / relative
+    if not path.is_file():
+        raise InputError(f"map {root}: {relative} is missing; rebuild the map with `rlocs map`")
+    try:
+        return read(path)
+    except InputError:
+        raise
+    except Exception as error:  # numpy, zipfile, json and kapture each fail their own way
+        raise _damaged(root, relative, f"{type(error).__name__}: {error}") from None
+
+
+def _damaged(root: Path, relative: Path, detail: str) -> InputError:
+    return InputError(f"map {root}: {relative} is damaged ({detail}); rebuild the map with "
+                      "`rlocs map`")
+
+
+def _disagree(root: Path, first: Path, second: Path, detail: str) -> InputError:
+    return InputError(f"map {root}: {first} and {second} disagree ({detail}): one of them is "
+                      "damaged; rebuild the map with `rlocs map`")
+
+
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path) as data:
+        return {key: data[key] for key in data.files}
+
+
+def _read_manifest(root: Path) -> dict[str, Any]:
+    if not (root / MANIFEST).is_file():
+        raise InputError(f"{root} is not an rlocs map: {MANIFEST} is missing; build one with "
+                         "`rlocs map`")
+    manifest = _map_file(root, MANIFEST, lambda path: json.loads(path.read_text()))
+    if not isinstance(manifest, dict):
+        raise _damaged(root, MANIFEST, "it is not a JSON object")
+    if manifest.get("format_version") != MAP_FORMAT_VERSION:
+        raise InputError(f"{root / MANIFEST}: map format {manifest.get('format_version')} is "
+                         f"not {MAP_FORMAT_VERSION}; rebuild the map with this version of rlocs")
+    try:
+        plugins = (manifest["local_feature"]["plugin"], manifest["global_descriptor"]["plugin"])
+        counts = (manifest["num_images"], manifest["num_points"])
+    except (KeyError, TypeError) as error:
+        raise _damaged(root, MANIFEST, f"it lacks {error}") from None
+    if not all(isinstance(p, str) for p in plugins) or not all(isinstance(c, int) for c in counts):
+        raise _damaged(root, MANIFEST, "its plugin names or counts have the wrong type")
+    return manifest
+
+
+def _check_file_sizes(root: Path, manifest: dict[str, Any]) -> None:
+    """Compare every file with the size the manifest recorded: a missing or cut file is
+    named before a reader trips over it. (Maps written before sizes were recorded have no
+    ``files``; their readers' own checks still apply.)"""
+    sizes = manifest.get(FILES_KEY, {})
+    if not isinstance(sizes, dict):
+        raise _damaged(root, MANIFEST, f"its {FILES_KEY!r} is not a mapping")
+    for relative, size in sizes.items():
+        path = root / relative
+        if not path.is_file():
+            raise InputError(f"map {root}: {relative} is missing; rebuild the map with "
+                             "`rlocs map`")
+        if path.stat().st_size != size:
+            raise _damaged(root, Path(relative), f"{path.stat().st_size} bytes where the map "
+                           f"recorded {size}: it was cut short or changed")
+
+
+def _file_sizes(root: Path) -> dict[str, int]:
+    """The size of every file of the map but the manifest and the output marker."""
+    skip = {MANIFEST, Path(MARKER)}
+    return {
+        path.relative_to(root).as_posix(): path.stat().st_size
+        for path in sorted(root.rglob("*"))
+        if path.is_file() and path.relative_to(root) not in skip
+    }
+
+
+def _config_dimension(root: Path, relative: Path, columns: int) -> int:
+    """The descriptor size in a kapture features config, read without kapture's ``eval``
+    of the dtype field (a map is data, and must not run code)."""
+
+    def read(path: Path) -> int:
+        with open(path) as file:
+            (line,) = kcsv.table_from_file(file)
+        if len(line) != columns or line[1] != "float32" or int(line[2]) < 1:
+            raise ValueError(f"expected {columns} fields, float32 and a positive size: {line}")
+        return int(line[2])
+
+    return _map_file(root, relative, read)
+
+
+def _relative(root: Path, full_path: str) -> Path:
+    return Path(full_path).relative_to(root)
+
+
+def _read_features(root: Path, keypoints_type: str, images: list[MapImage]
+                   ) -> dict[str, Features]:
+    """Keypoints, descriptors and scores of every image, their counts checked to agree."""
+    if _config_dimension(root, RECONSTRUCTION / "keypoints" / keypoints_type / "keypoints.txt",
+                         3) != 2:
+        raise _damaged(root, RECONSTRUCTION / "keypoints" / keypoints_type / "keypoints.txt",
+                       "keypoints must have 2 coordinates")
+    dimension = _config_dimension(
+        root, RECONSTRUCTION / "descriptors" / keypoints_type / "descriptors.txt", 5)
+    scores = _map_file(root, KEYPOINT_SCORES, _read_npz)
+    features: dict[str, Features] = {}
+    for image in images:
+        keypoints_file = _relative(root, kfeatures.get_keypoints_fullpath(
+            keypoints_type, str(root), image.name))
+        descriptors_file = _relative(root, kfeatures.get_descriptors_fullpath(
+            keypoints_type, str(root), image.name))
+        keypoints = _map_file(root, keypoints_file, lambda path: kfeatures.array_from_file(
+            str(path), np.float32, 2))
+        descriptors = _map_file(root, descriptors_file, lambda path: kfeatures.array_from_file(
+            str(path), np.float32, dimension))
+        if len(descriptors) != len(keypoints):
+            raise _disagree(root, keypoints_file, descriptors_file,
+                            f"{len(keypoints)} keypoints, {len(descriptors)} descriptors")
+        if image.name not in scores or scores[image.name].shape != (len(keypoints),):
+            raise _disagree(root, keypoints_file, KEYPOINT_SCORES,
+                            f"{len(keypoints)} keypoints, not as many scores")
+        features[image.name] = Features(keypoints, scores[image.name], descriptors)
+    return features
+
+
+def _read_global_descriptors(root: Path, global_type: str, images: list[MapImage]
+                             ) -> np.ndarray:
+    dimension = _config_dimension(
+        root, RECONSTRUCTION / "global_features" / global_type / "global_features.txt", 4)
+    rows = [
+        _map_file(root, _relative(root, kfeatures.get_global_features_fullpath(
+            global_type, str(root), image.name)),
+            lambda path: kfeatures.array_from_file(str(path), np.float32, dimension).reshape(-1))
+        for image in images
+    ]
+    for image, row in zip(images, rows, strict=True):
+        if row.shape != (dimension,):
+            raise _damaged(root, _relative(root, kfeatures.get_global_features_fullpath(
+                global_type, str(root), image.name)), f"{row.size} values, not {dimension}")
+    return np.stack(rows).astype(np.float32)
+
+
+def _read_observations(
+    root: Path, images: list[MapImage], features: dict[str, Features],
+    point_attributes: dict[str, np.ndarray], num_points: int,
+) -> dict[str, np.ndarray]:
+    """``point_ids`` per image from observations.txt, every id checked to be in range."""
+    point_ids = {image.name: np.full(len(features[image.name]), -1, np.int64) for image in images}
+    observations = _map_file(root, OBSERVATIONS, lambda path: kcsv.observations_from_file(
+        str(path)))
+    count = 0
+    for point_id, keypoints_kind in observations.key_pairs():
+        for image_name, keypoint_id in observations[point_id, keypoints_kind]:
+            ids = point_ids.get(image_name)
+            if not (0 <= point_id < num_points and ids is not None and 0 <= keypoint_id < len(ids)):
+                raise _damaged(root, OBSERVATIONS, f"point {point_id} is seen by keypoint "
+                               f"{keypoint_id} of {image_name!r}, which the map does not have")
+            ids[keypoint_id] = point_id
+            count += 1
+    tracks = point_attributes.get(TRACK_LENGTH)
+    if tracks is None or tracks.shape != (num_points,):
+        raise _damaged(root, POINT_ATTRIBUTES, f"{TRACK_LENGTH} is not one per point")
+    if count != int(tracks.sum()):  # a file cut at a line end still parses
+        raise _damaged(root, OBSERVATIONS, f"{count} observations where the tracks hold "
+                       f"{int(tracks.sum())}")
+    return point_ids

@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import kapture
 import kapture.io.csv as kcsv
+import numpy as np
 
 from rlocs_core.errors import InputError
 from rlocs_core.geometry import Camera, Pose
+from rlocs_core.images import check_image_size, read_image
 
 SENSORS_FILE = Path("sensors") / "sensors.txt"
 RECORDS_FILE = Path("sensors") / "records_camera.txt"
@@ -39,21 +44,58 @@ class Session:
     poses: dict[str, Pose]
 
 
+def read_session_image(image: SessionImage) -> np.ndarray:
+    """The pixels of a session image, checked against the size its camera declares."""
+    pixels = read_image(image.path)
+    check_image_size(pixels, image.camera, image.path)
+    return pixels
+
+
 def camera_from_kapture(sensor: kapture.Camera, where: str) -> Camera:
+    """An rlocs camera from a kapture one; ``where`` (the file) prefixes any error."""
     params = [float(v) for v in sensor.camera_params]
     model = sensor.camera_type.value
+    # Everything downstream divides by focal lengths and allocates by image size, so
+    # reject what kapture accepts but no real camera has.
+    if len(params) < 2 or not all(math.isfinite(v) for v in params):
+        raise InputError(f"{where}: camera {model} has missing or non-finite parameters")
+    width, height = params[0], params[1]
+    if not (width.is_integer() and height.is_integer() and width > 0 and height > 0):
+        raise InputError(f"{where}: camera {model} has width {width:g} and height {height:g}; "
+                         "both must be positive whole numbers of pixels")
     try:
-        return Camera(model, int(params[0]), int(params[1]), tuple(params[2:]))
+        camera = Camera(model, int(width), int(height), tuple(params[2:]))
     except InputError as error:
         raise InputError(f"{where}: {error}") from None
+    if np.any(np.diag(camera.calibration_matrix())[:2] <= 0):
+        raise InputError(f"{where}: camera {model} has a focal length <= 0")
+    return camera
 
 
-def read_session(root: Path, require_poses: bool, check_images: bool = True) -> Session:
-    """Read a kapture session. Errors name the file at fault.
+def pose_from_kapture(pose: kapture.PoseTransform, where: str) -> Pose:
+    """A ``cam_from_world`` pose from a kapture one; both parts must be present and finite."""
+    rotation, translation = pose.r_raw, pose.t_raw
+    if rotation is None or translation is None:
+        raise InputError(f"{where}: the pose lacks its rotation or its translation")
+    values = np.asarray([*rotation, *translation], np.float64)
+    if not np.all(np.isfinite(values)) or np.linalg.norm(values[:4]) < 1e-12:
+        raise InputError(f"{where}: the pose {values.tolist()} is not finite or its "
+                         "quaternion is zero")
+    return Pose.from_quaternion(values[:4], values[4:])
 
-    With ``check_images`` every listed image file must exist (a map keeps no images).
-    """
-    root = Path(root)
+
+def _parse(root: Path, relative: Path, parser: Callable[[str], Any]) -> Any:
+    """Parse one kapture file; any failure becomes an ``InputError`` naming the file."""
+    path = root / relative
+    try:
+        return parser(str(path))
+    except Exception as error:  # kapture raises bare ValueErrors, IndexErrors, asserts...
+        detail = f"{type(error).__name__}: {error}" if str(error) else type(error).__name__
+        raise InputError(f"{path} cannot be parsed as kapture ({detail}); check its lines "
+                         "against the kapture 1.1 format") from None
+
+
+def _check_required_files(root: Path, require_poses: bool) -> None:
     if not root.is_dir():
         raise InputError(f"kapture session {root} does not exist")
     required = [SENSORS_FILE, RECORDS_FILE] + ([TRAJECTORIES_FILE] if require_poses else [])
@@ -63,55 +105,66 @@ def read_session(root: Path, require_poses: bool, check_images: bool = True) -> 
                 f"kapture session {root} has no {relative}"
                 + ("; a mapping session needs known poses" if relative == TRAJECTORIES_FILE else "")
             )
-    try:
-        sensors = kcsv.sensors_from_file(str(root / SENSORS_FILE))
-        records = kcsv.records_camera_from_file(str(root / RECORDS_FILE))
-        trajectories = (
-            kcsv.trajectories_from_file(str(root / TRAJECTORIES_FILE)) if require_poses else None
-        )
-    except Exception as error:  # kapture raises bare ValueErrors on malformed lines
-        raise InputError(f"kapture session {root}: cannot parse its files: {error}") from None
 
+
+def read_session(root: Path, require_poses: bool, check_images: bool = True) -> Session:
+    """Read a kapture session. Errors name the file at fault.
+
+    With ``check_images`` every listed image file must exist (a map keeps no images).
+    """
+    root = Path(root)
+    _check_required_files(root, require_poses)
+    sensors = _parse(root, SENSORS_FILE, kcsv.sensors_from_file)
+    records = _parse(root, RECORDS_FILE, kcsv.records_camera_from_file)
+    trajectories = (_parse(root, TRAJECTORIES_FILE, kcsv.trajectories_from_file)
+                    if require_poses else None)
+    cameras: dict[str, Camera] = {}
     images: list[SessionImage] = []
     poses: dict[str, Pose] = {}
     for timestamp, sensor_id, name in kapture.flatten(records, is_sorted=True):
-        sensor = sensors.get(sensor_id)
-        if not isinstance(sensor, kapture.Camera):
-            raise InputError(f"{root / RECORDS_FILE}: {name} names sensor {sensor_id!r}, "
-                             f"which {SENSORS_FILE} does not define as a camera")
-        camera = camera_from_kapture(sensor, str(root / SENSORS_FILE))
+        if sensor_id not in cameras:
+            cameras[sensor_id] = _camera(root, sensors.get(sensor_id), sensor_id, name)
         path = root / IMAGES_DIR / name
         if check_images and not path.is_file():
             raise InputError(f"image {path} listed in {root / RECORDS_FILE} does not exist")
-        images.append(SessionImage(name, (timestamp, sensor_id), path, camera))
+        images.append(SessionImage(name, (timestamp, sensor_id), path, cameras[sensor_id]))
         if trajectories is not None:
-            if (timestamp, sensor_id) not in trajectories:
-                raise InputError(
-                    f"{root / TRAJECTORIES_FILE} has no pose for image {name} "
-                    f"(timestamp {timestamp}, sensor {sensor_id})"
-                )
-            pose = trajectories[timestamp, sensor_id]
-            poses[name] = Pose.from_quaternion(pose.r_raw, pose.t_raw)
+            poses[name] = _pose(root, trajectories, (timestamp, sensor_id), name)
     if not images:
         raise InputError(f"kapture session {root} has no images in {RECORDS_FILE}")
     return Session(root, images, poses)
 
 
+def _camera(root: Path, sensor: Any, sensor_id: str, name: str) -> Camera:
+    if not isinstance(sensor, kapture.Camera):
+        raise InputError(f"{root / RECORDS_FILE}: {name} names sensor {sensor_id!r}, "
+                         f"which {SENSORS_FILE} does not define as a camera")
+    return camera_from_kapture(sensor, f"{root / SENSORS_FILE}: sensor {sensor_id!r}")
+
+
+def _pose(root: Path, trajectories: kapture.Trajectories, key: RecordKey, name: str) -> Pose:
+    path = root / TRAJECTORIES_FILE
+    if key not in trajectories:
+        raise InputError(f"{path} has no pose for image {name} "
+                         f"(timestamp {key[0]}, sensor {key[1]})")
+    return pose_from_kapture(trajectories[key], f"{path}: image {name}")
+
+
 def read_trajectories(path: Path) -> dict[RecordKey, Pose]:
     """A kapture trajectories file as {(timestamp, sensor id): cam_from_world}."""
-    if not Path(path).is_file():
+    path = Path(path)
+    if not path.is_file():
         raise InputError(f"trajectories file {path} does not exist")
-    try:
-        trajectories = kcsv.trajectories_from_file(str(path))
-    except Exception as error:
-        raise InputError(f"trajectories file {path} cannot be parsed: {error}") from None
+    trajectories = _parse(path.parent, Path(path.name), kcsv.trajectories_from_file)
     return {
-        (timestamp, sensor_id): Pose.from_quaternion(pose.r_raw, pose.t_raw)
+        (timestamp, sensor_id): pose_from_kapture(
+            pose, f"{path}: timestamp {timestamp}, sensor {sensor_id}")
         for timestamp, sensor_id, pose in kapture.flatten(trajectories, is_sorted=True)
     }
 
 
 def trajectories_to_kapture(poses: dict[RecordKey, Pose]) -> kapture.Trajectories:
+    """Poses keyed by record as kapture trajectories (for writing)."""
     trajectories = kapture.Trajectories()
     for (timestamp, sensor_id), pose in poses.items():
         trajectories[timestamp, sensor_id] = kapture.PoseTransform(

@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
 
-def format_validation_error(error: ValidationError, where: str, model: type[BaseModel]) -> str:
-    """One line per problem: ``where: key.path: what is wrong (what is allowed)``."""
+def format_validation_error(
+    error: ValidationError, where: str | Callable[[str], str], model: type[BaseModel]
+) -> str:
+    """One line per problem: ``where: key.path: what is wrong (what is allowed)``.
+
+    ``where`` names the source (a file), or is a function of the key path that names the
+    source of that key (so a ``--set`` override, not the file, is blamed for its value).
+    """
+    source = where if callable(where) else lambda _path: where
     lines = []
     for problem in error.errors():
         location = [str(part) for part in problem["loc"]]
@@ -22,7 +30,7 @@ def format_validation_error(error: ValidationError, where: str, model: type[Base
             message = "required key is missing"
         else:
             message += f" (got {problem.get('input')!r})"
-        lines.append(f"{where}: {path}: {message}")
+        lines.append(f"{source(path)}: {path}: {message}")
     return "\n".join(lines)
 
 

@@ -9,10 +9,15 @@ from typing import Any
 
 from rlocs_core import __version__
 from rlocs_core.cache import default_cache_dir
-from rlocs_core.errors import InputError, RecipeError
+from rlocs_core.errors import InputError, RecipeError, RlocsError
 from rlocs_core.evaluation import Evaluation, evaluate
 from rlocs_core.mapping import build_map
-from rlocs_core.outputs import atomic_directory, write_json, write_text
+from rlocs_core.outputs import (
+    atomic_directory,
+    check_output_directory,
+    write_json,
+    write_text,
+)
 from rlocs_core.query_session import SUMMARY, TRAJECTORIES, LocalizationRun, localize_session
 from rlocs_core.recipe import (
     PAPER_THRESHOLDS,
@@ -23,6 +28,7 @@ from rlocs_core.recipe import (
 )
 from rlocs_core.registry import default_registry
 from rlocs_core.report import ReportRow, format_table
+from rlocs_core.scene_map import RECIPE_SNAPSHOT
 from rlocs_core.sessions import read_session, read_trajectories
 
 RECIPES_DIR = Path(__file__).resolve().parents[1] / "recipes"
@@ -40,7 +46,21 @@ def resolve_recipe_path(path: Path) -> Path:
 
 
 def _recipe(args: Any) -> Recipe:
+    if args.recipe is None:
+        raise RecipeError(f"rlocs {args.command}: give a recipe, as RECIPE or --recipe RECIPE "
+                          "(e.g. `default`, the shipped recipes/default.yaml)")
     return load_recipe(resolve_recipe_path(args.recipe), args.overrides)
+
+
+def _localize_recipe(args: Any) -> Recipe:
+    """The recipe given, else the one that built the map (its snapshot in rlocs/recipe.yaml)."""
+    if args.recipe is not None:
+        return _recipe(args)
+    snapshot = Path(args.map) / RECIPE_SNAPSHOT
+    if not snapshot.is_file():
+        raise InputError(f"--map {args.map}: it has no {RECIPE_SNAPSHOT} to localize with, so it "
+                         "is not a map made by `rlocs map`; check the path, or give a recipe")
+    return load_recipe(snapshot, args.overrides)
 
 
 def _cache_root(args: Any) -> Path | None:
@@ -98,11 +118,13 @@ def command_map(args: Any) -> None:
 
 
 def command_localize(args: Any) -> None:
-    recipe = _recipe(args)
+    recipe = _localize_recipe(args)
     run = localize_session(recipe, args.map, args.query, args.out, show_progress=not args.quiet)
     localized = sum(r.localized for r in run.results)
-    print(f"localized {localized} / {len(run.results)} queries into {args.out}; "
-          f"{run.seconds_per_query:.3f} s per query (map loading {run.map_load_seconds:.2f} s)")
+    source = "" if args.recipe else " (the map's own)"
+    print(f"localized {localized} / {len(run.results)} queries into {args.out} with recipe "
+          f"{recipe.name}{source}; {run.seconds_per_query:.3f} s per query (map loading "
+          f"{run.map_load_seconds:.2f} s)")
 
 
 def _evaluation_files(out: Path, evaluation: Evaluation, extra: dict[str, Any]) -> None:
@@ -147,36 +169,69 @@ def run_pipeline(
     """Map once, then localize and evaluate each (label, query session, ground truth).
 
     With one query set, results go to OUT/localization and OUT/evaluation.json; with
-    several, to OUT/<label>/. OUT is replaced only when everything succeeded.
+    several, to OUT/<label>/. OUT is replaced when the map is complete: if localizing then
+    fails, OUT holds the map (and recipe.yaml) without results, and the error says so.
     """
+    inputs = [mapping, *(path for _, query_dir, truth in queries for path in (query_dir, truth))]
+    check_output_directory(out, inputs)
     for _, query_dir, ground_truth in queries:  # fail before hours of mapping, not after
         read_session(query_dir, require_poses=False)
         read_trajectories(ground_truth)
-    rows = []
     snapshot = recipe_snapshot(recipe)
-    with atomic_directory(out) as staging:
+    rows: list[ReportRow] = []
+    failure: Exception | None = None
+    with atomic_directory(out, inputs) as staging:
         start = time.perf_counter()
         _, report = build_map(recipe, mapping, staging / "map", cache_root,
                               show_progress=show_progress)
-        mapping_seconds = time.perf_counter() - start
-        for label, query_dir, ground_truth in queries:
-            target = staging if len(queries) == 1 else staging / label
-            run = localize_session(recipe, staging / "map", query_dir, target / "localization",
-                                   show_progress=show_progress)
-            evaluation = _evaluate_run(run, ground_truth, thresholds)
-            _evaluation_files(target, evaluation, {
-                "seconds_per_query": run.seconds_per_query,
-                "seconds_per_stage": run.stage_seconds(),
-                "map_load_seconds": run.map_load_seconds,
-                "mapping_seconds": mapping_seconds,
-                "mapping_seconds_per_stage": report.seconds,
-                "map_num_points": report.num_points,
-                "ground_truth": str(Path(ground_truth).resolve()),
-                "versions": snapshot["versions"],
-            })
-            rows.append(ReportRow(label, evaluation, run.seconds_per_query))
+        facts = {"mapping_seconds": time.perf_counter() - start,
+                 "mapping_seconds_per_stage": report.seconds,
+                 "map_num_points": report.num_points, "versions": snapshot["versions"]}
         write_text(staging / "recipe.yaml", snapshot_to_yaml(snapshot))
+        try:
+            rows = [_localize_and_evaluate(recipe, staging, query, len(queries) == 1, facts,
+                                           thresholds, show_progress)
+                    for query in queries]
+        except Exception as error:  # hours of mapping are worth keeping
+            failure = error
+    if failure is not None:
+        raise _with_kept_map(failure, out, queries)
     return rows
+
+
+def _localize_and_evaluate(
+    recipe: Recipe, staging: Path, query: tuple[str, Path, Path], single: bool,
+    facts: dict[str, Any], thresholds: list[tuple[float, float]], show_progress: bool,
+) -> ReportRow:
+    """Localize one query set against ``staging/map`` and write its evaluation files,
+    with ``facts`` (mapping times and sizes, versions) added to evaluation.json."""
+    label, query_dir, ground_truth = query
+    target = staging if single else staging / label
+    run = localize_session(recipe, staging / "map", query_dir, target / "localization",
+                           show_progress=show_progress)
+    evaluation = _evaluate_run(run, ground_truth, thresholds)
+    _evaluation_files(target, evaluation, {
+        "seconds_per_query": run.seconds_per_query,
+        "seconds_per_stage": run.stage_seconds(),
+        "map_load_seconds": run.map_load_seconds,
+        "ground_truth": str(Path(ground_truth).resolve()),
+        **facts,
+    })
+    return ReportRow(label, evaluation, run.seconds_per_query)
+
+
+def _with_kept_map(failure: Exception, out: Path,
+                   queries: list[tuple[str, Path, Path]]) -> Exception:
+    """``failure``, telling where the complete map was kept and how to go on from it."""
+    query, results = ((queries[0][1], out / "localization") if len(queries) == 1
+                      else ("QUERY", out / "LABEL" / "localization"))
+    hint = (f"the map is complete and was kept in {out / 'map'}; once the cause is fixed, "
+            f"localize with `rlocs localize --map {out / 'map'} --query {query} --out "
+            f"{results}` (the map's own recipe is the default)")
+    if isinstance(failure, RlocsError):
+        return type(failure)(f"{failure}\n{hint}")
+    failure.add_note(hint)
+    return failure
 
 
 def _label(session: Path) -> str:

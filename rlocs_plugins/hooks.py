@@ -2,6 +2,7 @@
 
 from rlocs_core.hookspecs import hookimpl
 from rlocs_plugins.densevlad import DenseVLAD
+from rlocs_plugins.kornia_features import Aliked, Disk
 from rlocs_plugins.label_images import LabelImages
 from rlocs_plugins.mnn_matcher import MutualNearestNeighbourMatcher
 from rlocs_plugins.observation_filters import (
@@ -12,11 +13,14 @@ from rlocs_plugins.observation_filters import (
 from rlocs_plugins.opencv_pnp import OpenCVPnPSolver
 from rlocs_plugins.precomputed import PrecomputedGlobalDescriptor
 from rlocs_plugins.pycolmap_pnp import PycolmapPoseSolver
+from rlocs_plugins.r2d2 import R2D2
 from rlocs_plugins.sift import OpenCVSift
+from rlocs_plugins.superpoint import SuperPoint
 
 
 @hookimpl
 def rlocs_plugin_classes() -> list[type]:
     return [OpenCVSift, MutualNearestNeighbourMatcher, DenseVLAD, PycolmapPoseSolver,
             OpenCVPnPSolver, PrecomputedGlobalDescriptor, VisibilityConeFilter,
-            SemanticConsistencyFilter, ReprojectionFilter, LabelImages]
+            SemanticConsistencyFilter, ReprojectionFilter, LabelImages,
+            R2D2, SuperPoint, Aliked, Disk]

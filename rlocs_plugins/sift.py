@@ -1,7 +1,7 @@
 """SIFT local features from OpenCV (``cv2.SIFT``).
 
 Chosen over pycolmap's and kornia's SIFT because it is the fastest correct one on CPU here;
-see docs/plugins.md and ``benchmarks/sift_implementations.py`` for the measurements.
+see docs/benchmarks.md ("Choice of SIFT") and ``benchmarks/sift_implementations.py``.
 """
 
 from __future__ import annotations

@@ -1,20 +1,53 @@
-"""Shared fixtures: paths of the repository and of ../shared, which may be absent."""
+"""Shared fixtures: paths of the repository and of ../shared, which may be absent.
 
+When ../shared is there, a run that skipped a Strecha test fails: the accuracy tests must
+not go quiet on a machine that has their data. ``RLOCS_SHARED`` points elsewhere.
+"""
+
+import os
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
+SHARED = Path(os.environ.get("RLOCS_SHARED", REPO.parent / "shared"))
 STRECHA = SHARED / "datasets" / "strecha"
 DEFAULT_RECIPE = REPO / "recipes" / "default.yaml"
+STRECHA_SKIP = "the Strecha scenes come with ../shared"
+
+_skipped_strecha: list[str] = []
+_FAILED_FOR_STRECHA = pytest.StashKey[bool]()
 
 
 def strecha_scene(name: str) -> Path:
+    """The path of a Strecha scene; skips the test where it is absent."""
     scene = STRECHA / name
     if not scene.is_dir():
-        pytest.skip(f"{scene} is absent: the Strecha scenes come with ../shared (see README)")
+        pytest.skip(f"{scene} is absent: {STRECHA_SKIP} (see README)")
     return scene
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    """Note the tests skipped for want of Strecha scenes."""
+    if report.skipped and isinstance(report.longrepr, tuple) and (
+            STRECHA_SKIP in str(report.longrepr[2])):
+        _skipped_strecha.append(report.nodeid)
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """Fail a passing run that skipped Strecha tests although ../shared is present."""
+    if _skipped_strecha and SHARED.is_dir() and exitstatus == pytest.ExitCode.OK:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+        session.config.stash[_FAILED_FOR_STRECHA] = True
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:
+    """Say why such a run failed."""
+    if config.stash.get(_FAILED_FOR_STRECHA, False):
+        terminalreporter.section("Strecha tests skipped", red=True)
+        terminalreporter.write_line(
+            f"{SHARED} is present, but {len(_skipped_strecha)} Strecha test(s) were skipped: "
+            f"put the scenes in {STRECHA}, or point RLOCS_SHARED elsewhere")
 
 
 @pytest.fixture(scope="session")

@@ -4,10 +4,15 @@ partial output."""
 import shutil
 from pathlib import Path
 
+import cv2
+import kapture.io.csv as kcsv
 import pytest
 import yaml
 
 from rlocs_core.cli import main
+from rlocs_core.outputs import MARKER
+from rlocs_core.scene_map import load_map
+from rlocs_core.sessions import read_trajectories, trajectories_to_kapture
 
 from .conftest import DEFAULT_RECIPE
 
@@ -51,15 +56,22 @@ def test_missing_mapping_image(small_scene, tmp_path, capsys):
                           str(image), "does not exist")
 
 
-def test_truncated_query_image_fails_after_mapping_without_partial_output(
+def test_truncated_query_image_fails_after_mapping_and_keeps_the_map(
     small_scene, tmp_path, capsys
 ):
     scene = copy_scene(small_scene, tmp_path)
     image = first_image(scene / "query_day")
     data = image.read_bytes()
     image.write_bytes(data[: len(data) // 2])
-    assert_failed_cleanly(run(scene, tmp_path / "out"), capsys, tmp_path / "out",
-                          str(image), "truncated")
+    out = tmp_path / "out"
+    assert run(scene, out) == 2
+    message = capsys.readouterr().err
+    for fragment in (str(image), "truncated", f"the map is complete and was kept in {out / 'map'}",
+                     f"rlocs localize --map {out / 'map'}"):
+        assert fragment in message, message
+    assert len(load_map(out / "map").points3d) > 100
+    assert (out / "recipe.yaml").is_file() and not (out / "evaluation.json").exists()
+    assert not [p.name for p in tmp_path.iterdir() if ".tmp-" in p.name]
 
 
 def test_corrupt_image(small_scene, tmp_path, capsys):
@@ -125,24 +137,93 @@ def test_not_a_map(small_scene, tmp_path, capsys):
 def test_a_failed_run_leaves_the_previous_output_untouched(small_scene, tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
+    (out / MARKER).write_text("an earlier rlocs output")
     (out / "earlier.txt").write_text("keep me")
     scene = copy_scene(small_scene, tmp_path)
-    first_image(scene / "query_day").write_bytes(b"garbage")
+    first_image(scene / "mapping").write_bytes(b"garbage")
     assert run(scene, out) == 2
     assert (out / "earlier.txt").read_text() == "keep me"
 
 
-def test_mapping_poses_that_contradict_the_images(small_scene, tmp_path, capsys):
-    """Camera-to-world poses given as world-to-camera: nothing passes the epipolar check."""
+def invert_poses(trajectories: Path) -> None:
+    """Rewrite world-to-camera poses as camera-to-world, the mistake users make."""
+    poses = read_trajectories(trajectories)
+    kcsv.trajectories_to_file(str(trajectories), trajectories_to_kapture(
+        {key: pose.inverse() for key, pose in poses.items()}))
+
+
+def test_camera_to_world_mapping_poses_are_caught(small_scene, tmp_path, capsys):
+    """Camera-to-world poses given as world-to-camera: a few chance matches would make a
+    map of ~20 points that localizes queries metres off."""
     scene = copy_scene(small_scene, tmp_path)
-    trajectories = scene / "mapping" / "sensors" / "trajectories.txt"
-    lines = []
-    for line in trajectories.read_text().splitlines():
-        if line.startswith("#"):
-            lines.append(line)
-            continue
-        timestamp, sensor, qw, qx, qy, qz, tx, ty, tz = (v.strip() for v in line.split(","))
-        lines.append(", ".join([timestamp, sensor, qw, qx, qy, qz, tz, tx, ty]))  # scrambled
-    trajectories.write_text("\n".join(lines) + "\n")
+    invert_poses(scene / "mapping" / "sensors" / "trajectories.txt")
     assert_failed_cleanly(run(scene, tmp_path / "out"), capsys, tmp_path / "out",
-                          "no 3D point could be triangulated", "world-to-camera")
+                          "look camera-to-world", "world-to-camera", "invert every pose",
+                          str(scene / "mapping" / "sensors" / "trajectories.txt"))
+
+
+def halve_images(session: Path, count: int | None = None) -> list[Path]:
+    """Scale images of a session to half size, as a user who resized them would."""
+    images = sorted((session / "sensors" / "records_data").iterdir())[:count]
+    for image in images:
+        pixels = cv2.imread(str(image))
+        cv2.imwrite(str(image), cv2.resize(pixels, None, fx=0.5, fy=0.5))
+    return images
+
+
+def test_query_images_smaller_than_their_camera(small_scene, small_map, tmp_path, capsys):
+    scene = copy_scene(small_scene, tmp_path)
+    (image,) = halve_images(scene / "query_day", 1)
+    out = tmp_path / "loc"
+    code = main(["--quiet", "localize", str(DEFAULT_RECIPE), "--map", str(small_map),
+                 "--query", str(scene / "query_day"), "--out", str(out)])
+    assert_failed_cleanly(code, capsys, out, str(image), "160x120 pixels", "camera in "
+                          "sensors.txt is 320x240")
+
+
+def test_mapping_image_smaller_than_its_camera(small_scene, tmp_path, capsys):
+    scene = copy_scene(small_scene, tmp_path)
+    images = halve_images(scene / "mapping")
+    code = main(["--quiet", "map", str(DEFAULT_RECIPE), "--mapping", str(scene / "mapping"),
+                 "--out", str(tmp_path / "map"), "--no-cache"])
+    assert_failed_cleanly(code, capsys, tmp_path / "map", str(images[0]), "160x120 pixels",
+                          "320x240")
+
+
+def marked_copy(small_map: Path, tmp_path: Path) -> Path:
+    """An earlier `rlocs run` output: OUT (marked) holding OUT/map."""
+    out = tmp_path / "A"
+    out.mkdir()
+    (out / MARKER).write_text("an earlier rlocs output")
+    shutil.copytree(small_map, out / "map")
+    return out
+
+
+@pytest.mark.parametrize("out_name", ["A", "A/map"])
+def test_localize_refuses_to_replace_its_own_map(small_scene, small_map, tmp_path, capsys,
+                                                 out_name):
+    marked = marked_copy(small_map, tmp_path)
+    code = main(["--quiet", "localize", str(DEFAULT_RECIPE), "--map", str(marked / "map"),
+                 "--query", str(small_scene / "query_day"), "--out", str(tmp_path / out_name)])
+    assert code == 2
+    message = capsys.readouterr().err
+    assert "holds the input" in message and str(marked / "map") in message, message
+    load_map(marked / "map")
+
+
+def test_run_refuses_a_directory_it_did_not_write(small_scene, tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("precious")
+    assert run(small_scene, out) == 2
+    assert "is not an earlier rlocs output" in capsys.readouterr().err
+    assert [p.name for p in out.iterdir()] == ["thesis.tex"]
+
+
+def test_out_dot_is_a_clear_error(small_scene, small_map, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code = main(["--quiet", "localize", str(DEFAULT_RECIPE), "--map", str(small_map),
+                 "--query", str(small_scene / "query_day"), "--out", "."])
+    assert code == 2
+    assert "is the current directory" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == [] and not list(tmp_path.parent.glob(".*.tmp-*"))

@@ -1,11 +1,15 @@
+import importlib.util
 import os
+import sys
 
 import numpy as np
 import pytest
 
-from rlocs_core.cache import FeatureCache
+from rlocs_core.cache import FeatureCache, feature_cache_identity, source_digest
+from rlocs_core.errors import DamagedCacheWarning, OutputError
 from rlocs_core.features import Features
-from rlocs_core.outputs import atomic_directory
+from rlocs_core.interfaces import LocalFeature
+from rlocs_core.outputs import MARKER, atomic_directory, check_output_directory
 
 
 def features(n: int = 5) -> Features:
@@ -36,7 +40,26 @@ def test_damaged_cache_entry_is_recomputed_not_trusted(tmp_path):
     cache.store(image, features())
     (entry,) = cache.directory.glob("*.npz")
     entry.write_bytes(b"not a zip")
-    assert cache.load(image) is None
+    with pytest.warns(DamagedCacheWarning, match="is damaged"):
+        assert cache.load(image) is None
+    assert not entry.exists()
+
+
+def test_cache_entry_whose_arrays_changed_fails_its_checksum(tmp_path):
+    """A readable entry with other numbers in it (a bit flip, a partial copy) is not used."""
+    image = tmp_path / "a.png"
+    image.write_bytes(b"pixels")
+    cache = FeatureCache(tmp_path / "cache", {"plugin": "sift", "params": {}})
+    cache.store(image, features())
+    (entry,) = cache.directory.glob("*.npz")
+    with np.load(entry) as data:
+        arrays = {name: data[name] for name in data.files}
+    arrays["descriptors"][0, 0] += 1.0
+    np.savez(entry.with_suffix(""), **arrays)  # savez adds .npz again
+    with pytest.warns(DamagedCacheWarning, match="checksum"):
+        assert cache.load(image) is None
+    cache.store(image, features())
+    np.testing.assert_array_equal(cache.load(image).descriptors, features().descriptors)
 
 
 def test_disabled_cache_stores_nothing(tmp_path):
@@ -59,4 +82,62 @@ def test_atomic_directory_replaces_only_on_success(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
     with atomic_directory(final) as staging:
         (staging / "b.txt").write_text("third")
-    assert sorted(p.name for p in final.iterdir()) == ["b.txt"]
+    assert sorted(p.name for p in final.iterdir()) == [MARKER, "b.txt"]
+
+
+class _Extractor(LocalFeature):
+    name = "test_extractor"
+    weights = "weights-v1"
+
+    def extract(self, image):
+        raise NotImplementedError
+
+    def weights_identity(self):
+        return self.weights
+
+
+def test_cache_key_holds_the_plugin_source_and_weights(tmp_path):
+    identity = {"plugin": "test_extractor", "package": "p", "version": "1.0", "params": {}}
+    plugin = _Extractor()
+    first = FeatureCache.for_plugin(tmp_path, plugin, identity).directory
+    assert feature_cache_identity(plugin, identity)["weights"] == "weights-v1"
+    plugin.weights = "weights-v2"
+    assert FeatureCache.for_plugin(tmp_path, plugin, identity).directory != first
+
+
+def test_an_edited_plugin_module_has_another_source_digest(tmp_path, monkeypatch):
+    """A plugin edited in a checkout keeps its version number, but not its source digest."""
+    module_file = tmp_path / "edited_plugin.py"
+    module_file.write_text("class Plugin:\n    offset = 0.5\n")
+    spec = importlib.util.spec_from_file_location("edited_plugin", module_file)
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "edited_plugin", module)
+    spec.loader.exec_module(module)
+    before = source_digest(module.Plugin)
+    module_file.write_text("class Plugin:\n    offset = 0.0\n")
+    assert before is not None and source_digest(module.Plugin) != before
+
+
+def test_outputs_replace_only_new_empty_or_marked_directories(tmp_path, monkeypatch):
+    assert check_output_directory(tmp_path / "new") == tmp_path / "new"
+    (tmp_path / "empty").mkdir()
+    check_output_directory(tmp_path / "empty")
+    with atomic_directory(tmp_path / "marked") as staging:
+        (staging / "a.txt").write_text("rlocs wrote this")
+    check_output_directory(tmp_path / "marked")
+    (tmp_path / "user").mkdir()
+    (tmp_path / "user" / "notes.txt").write_text("precious")
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "marked" / "input").mkdir()
+    monkeypatch.chdir(tmp_path / "empty")
+    for out, inputs, message in [
+        (tmp_path / "user", [], "is not an earlier rlocs output"),
+        (tmp_path / "file", [], "is a file"),
+        (tmp_path / "marked", [tmp_path / "marked" / "input"], "holds the input"),
+        (tmp_path / "empty", [], "is the current directory"),
+        (tmp_path, [], "is the current directory or holds it"),
+    ]:
+        with pytest.raises(OutputError, match=message), atomic_directory(out, inputs):
+            pass
+    assert (tmp_path / "user" / "notes.txt").read_text() == "precious"
+    assert not list(tmp_path.glob(".*.tmp-*"))

@@ -58,3 +58,25 @@ def test_plugins_verbose_shows_parameters_with_defaults(capsys):
 ])
 def test_quiet_before_or_after_the_command(argv, quiet):
     assert build_parser().parse_args(argv).quiet is quiet
+
+
+def test_localize_defaults_to_the_maps_own_recipe(small_scene, small_map, tmp_path, capsys):
+    out = tmp_path / "loc"
+    assert main(["--quiet", "localize", "--map", str(small_map),
+                 "--query", str(small_scene / "query_day"), "--out", str(out)]) == 0
+    assert "with recipe default (the map's own)" in capsys.readouterr().out
+    assert (out / "recipe.yaml").read_text() == (small_map / "rlocs" / "recipe.yaml").read_text()
+
+
+def test_the_recipe_can_be_an_option_but_only_once(capsys):
+    assert main(["recipe", "check", "--recipe", "default"]) == 0
+    with pytest.raises(SystemExit) as exit_info:
+        main(["recipe", "check", "default", "--recipe", "default"])
+    assert exit_info.value.code == 2
+    assert "the recipe is given twice" in capsys.readouterr().err
+
+
+def test_commands_other_than_localize_need_a_recipe(tmp_path, capsys):
+    code = main(["map", "--mapping", str(tmp_path), "--out", str(tmp_path / "map")])
+    assert code == 2
+    assert "rlocs map: give a recipe, as RECIPE or --recipe RECIPE" in capsys.readouterr().err

@@ -92,9 +92,8 @@ def test_recipe_check_accepts_the_shipped_oc_recipes(capsys):
     ("localization.refinement.max_iterations=0", "localization.refinement.max_iterations"),
     ("localization.refinement.ratio_threshold=1.5", "localization.refinement.ratio_threshold"),
     ("localization.refinement.search_radius_px=-3", "localization.refinement.search_radius_px"),
-    # checked by a model validator: the message names the section, then the field
     ("localization.refinement.subset_fractions=[0.5, 1.2]",
-     "localization.refinement: Value error, subset_fractions"),
+     "localization.refinement.subset_fractions"),
     ("localization.refinement.point_descriptors=mean",
      "localization.refinement.point_descriptors"),
 ])
@@ -102,7 +101,7 @@ def test_recipe_check_rejects_bad_localization_settings_naming_the_key(capsys, o
     code, err = recipe_check(capsys, override)
     assert code != 0
     assert key in err, err
-    assert str(DEFAULT_RECIPE) in err
+    assert f"--set {override}" in err, "the error names the override that caused it"
 
 
 def test_pooled_pose_with_dbscan_is_rejected_with_the_fix(capsys):

@@ -65,7 +65,8 @@ def test_run_localizes_day_queries_and_records_provenance(small_scene, tmp_path)
 
     # The cache holds every mapping image's features for a resumed run.
     components = Components.from_recipe(load_recipe(DEFAULT_RECIPE))
-    cache = FeatureCache(tmp_path / "cache", components.identities["local_feature"])
+    cache = FeatureCache.for_plugin(tmp_path / "cache", components.local_feature,
+                                    components.identities["local_feature"])
     for image in read_session(small_scene / "mapping", require_poses=True).images:
         assert cache.load(image.path) is not None
 

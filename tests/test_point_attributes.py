@@ -133,7 +133,10 @@ def test_a_map_stores_every_attribute_and_round_trips(small_map, tmp_path):
     assert {k: v.shape for k, v in scene_map.point_attributes.items()} == shapes
     scene_map.save(tmp_path / "copy")
     again = load_map(tmp_path / "copy")
-    assert again.manifest == scene_map.manifest
+    # File sizes are recorded per save (docs/robustness.md); the rest must round-trip.
+    assert ({k: v for k, v in again.manifest.items() if k != "files"}
+            == {k: v for k, v in scene_map.manifest.items() if k != "files"})
+    assert set(again.manifest["files"]) == set(scene_map.manifest["files"])
     for name, values in scene_map.point_attributes.items():
         assert again.point_attributes[name].dtype == values.dtype
         np.testing.assert_array_equal(again.point_attributes[name], values)

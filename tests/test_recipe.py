@@ -4,7 +4,7 @@ import pytest
 import yaml
 
 from rlocs_core.errors import RecipeError
-from rlocs_core.recipe import load_recipe, recipe_snapshot
+from rlocs_core.recipe import load_recipe, recipe_snapshot, snapshot_to_yaml
 
 from .conftest import DEFAULT_RECIPE, REPO
 
@@ -102,3 +102,43 @@ def test_snapshot_records_plugin_versions():
     assert snapshot["versions"]["local_feature"]["package"] == "rlocs"
     assert "rlocs" in snapshot["versions"]
     assert snapshot["local_feature"]["params"]["root_sift"] is True
+
+
+def test_a_snapshot_loads_again_as_the_same_recipe(tmp_path):
+    """A map's rlocs/recipe.yaml (with its `versions:` record) is a recipe to localize with."""
+    snapshot = recipe_snapshot(load_recipe(DEFAULT_RECIPE, ["localization.retrieval_top_k=4"]))
+    path = tmp_path / "recipe.yaml"
+    path.write_text(snapshot_to_yaml(snapshot))
+    assert recipe_snapshot(load_recipe(path)) == snapshot
+
+
+@pytest.mark.parametrize(
+    ("override", "expected"),
+    [
+        ("localization.retrieval_top_k=0",
+         r"^--set localization.retrieval_top_k=0: localization\.retrieval_top_k: Input should be "
+         r"greater than 0"),
+        ("local_feature.params.max_keypoints=-5",
+         r"^--set local_feature.params.max_keypoints=-5: local_feature\.params: max_keypoints: "),
+        ("matcher.plugin=nope", r"^--set matcher.plugin=nope: matcher\.plugin: unknown matcher"),
+        ("localization={retrieval_top_k: x}", r"^--set localization=\{retrieval_top_k: x\}: "),
+        ("name=[unclosed", r"^--set 'name=\[unclosed': the value is not valid YAML"),
+    ],
+)
+def test_errors_of_a_set_value_name_the_override_not_the_file(override, expected):
+    with pytest.raises(RecipeError, match=expected) as error:
+        load_recipe(DEFAULT_RECIPE, [override])
+    assert str(DEFAULT_RECIPE) not in str(error.value)
+
+
+def test_the_file_is_blamed_for_its_own_keys_beside_an_override(tmp_path):
+    path = write(tmp_path / "bad.yaml", {"extends": str(DEFAULT_RECIPE),
+                                        "localization": {"retrieval_top_k": 0}})
+    with pytest.raises(RecipeError, match=rf"^{path}: localization\.retrieval_top_k"):
+        load_recipe(path, ["localization.min_inliers=20"])
+
+
+def test_set_can_fill_an_optional_stage_left_null():
+    recipe = load_recipe(DEFAULT_RECIPE, ["segmenter=null", "segmenter.plugin=label_images",
+                                          "segmenter.params.roots=[labels]"])
+    assert recipe.segmenter.plugin == "label_images"

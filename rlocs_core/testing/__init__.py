@@ -2,9 +2,15 @@
 
     from rlocs_core.testing import check_plugin
     check_plugin(MyMatcher())
+
+``contract_instance(MyMatcher)`` builds the plugin with the params its ``contract_params()``
+declares, or says why it cannot run the generic contract. A broken contract raises
+``ContractError``, also under ``python -O``.
 """
 
 from rlocs_core.testing.contracts import (
+    ContractError,
+    ContractWarning,
     check_global_descriptor,
     check_local_feature,
     check_matcher,
@@ -13,11 +19,14 @@ from rlocs_core.testing.contracts import (
     check_plugin,
     check_pose_solver,
     check_segmenter,
+    contract_instance,
     filter_test_context,
     textured_image,
 )
 
 __all__ = [
+    "ContractError",
+    "ContractWarning",
     "check_global_descriptor",
     "check_local_feature",
     "check_matcher",
@@ -26,6 +35,7 @@ __all__ = [
     "check_plugin",
     "check_pose_solver",
     "check_segmenter",
+    "contract_instance",
     "filter_test_context",
     "textured_image",
 ]

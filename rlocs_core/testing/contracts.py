@@ -1,8 +1,16 @@
-"""The contracts of DESIGN.md's plugin kinds, as plain assertions on small real inputs."""
+"""The contracts of DESIGN.md's plugin kinds, checked on small real inputs.
+
+A broken contract raises ``ContractError`` explicitly, so the checks hold under
+``python -O`` too (which strips ``assert`` statements).
+"""
 
 from __future__ import annotations
 
+import warnings
+from typing import Any
+
 import numpy as np
+from scipy.spatial import cKDTree
 
 from rlocs_core.features import Features, Matches, PoseEstimate
 from rlocs_core.geometry import Camera, Pose, rotation_error_deg
@@ -16,6 +24,26 @@ from rlocs_core.interfaces import (
     PoseSolver,
     Segmenter,
 )
+
+
+class ContractError(AssertionError):
+    """A plugin breaks the contract of its kind. An ``AssertionError``, so that test
+    runners report it as a failed check."""
+
+
+class ContractWarning(UserWarning):
+    """Part of a contract could not be checked on this plugin (and was not)."""
+
+
+def _require(condition: Any, message: str) -> None:
+    if not condition:
+        raise ContractError(message)
+
+
+def _require_close(actual: Any, expected: Any, message: str, atol: float = 0.0) -> None:
+    actual, expected = np.asarray(actual), np.asarray(expected)
+    _require(actual.shape == expected.shape and np.allclose(actual, expected, rtol=0, atol=atol),
+             f"{message} (got {actual!r}, want {expected!r} within {atol})")
 
 
 def textured_image(seed: int = 0, height: int = 240, width: int = 320) -> np.ndarray:
@@ -38,75 +66,118 @@ def textured_image(seed: int = 0, height: int = 240, width: int = 320) -> np.nda
 
 
 def check_local_feature(plugin: LocalFeature) -> Features:
+    """Keypoints (N, 2) float32 in the image, repeatable, in COLMAP pixel convention."""
     image = textured_image()
     features = plugin.extract(image)
-    assert isinstance(features, Features)
+    _require(isinstance(features, Features), f"extract returned {type(features).__name__}")
     n = len(features)
-    assert n > 0, "no keypoints on a richly textured image"
-    assert features.keypoints.dtype == np.float32 and features.keypoints.shape == (n, 2)
-    assert features.scores.shape == (n,) and features.descriptors.shape[0] == n
+    _require(n > 0, "no keypoints on a richly textured image")
+    _require(features.keypoints.dtype == np.float32 and features.keypoints.shape == (n, 2),
+             f"keypoints must be (N, 2) float32, got {features.keypoints.dtype} "
+             f"{features.keypoints.shape}")
+    _require(features.scores.shape == (n,) and features.descriptors.shape[0] == n,
+             "one score and one descriptor per keypoint")
     height, width = image.shape[:2]
     x, y = features.keypoints[:, 0], features.keypoints[:, 1]
-    assert (x >= 0).all() and (x <= width).all() and (y >= 0).all() and (y <= height).all(), (
-        "keypoints must lie in the image, in COLMAP pixel convention"
-    )
+    _require((x >= 0).all() and (x <= width).all() and (y >= 0).all() and (y <= height).all(),
+             "keypoints must lie in the image, in COLMAP pixel convention")
     again = plugin.extract(image)
-    np.testing.assert_array_equal(features.keypoints, again.keypoints, "extraction not repeatable")
+    _require(np.array_equal(features.keypoints, again.keypoints), "extraction not repeatable")
+    for axis in (0, 1):
+        _check_pixel_convention(plugin, image, features.keypoints, axis)
     return features
 
 
+def _check_pixel_convention(
+    plugin: LocalFeature, image: np.ndarray, keypoints: np.ndarray, axis: int
+) -> None:
+    """Flipping the image along x (axis 0) or y (axis 1) maps a keypoint's coordinate c to
+    S - c (S: width or height) in COLMAP's convention, where the centre of the first pixel
+    is 0.5, and to S - 1 - c in OpenCV's, where it is 0: the median offset tells them apart.
+
+    That needs a detector whose detections follow a mirrored image (SIFT re-finds 90% of
+    them); where fewer than half come back, as with most trained networks, the offset says
+    nothing, so a ``ContractWarning`` says the convention went unchecked.
+    """
+    size = image.shape[1 - axis]
+    flipped = np.ascontiguousarray(np.flip(image, axis=1 - axis))
+    mapped = plugin.extract(flipped).keypoints.astype(np.float64).copy()
+    mapped[:, axis] = size - mapped[:, axis]
+    name = "xy"[axis]
+    distances, nearest = cKDTree(keypoints).query(mapped.reshape(-1, 2))
+    paired = distances < 1.5  # an OpenCV-convention detector is 1 px off: still paired
+    if paired.sum() < max(10, 0.5 * len(keypoints)):
+        warnings.warn(f"{plugin.name}: the pixel convention in {name} is unchecked: only "
+                      f"{paired.sum()} of {len(keypoints)} keypoints are found again on the "
+                      f"image flipped in {name}", ContractWarning, stacklevel=3)
+        return
+    offset = float(np.median(mapped[paired, axis] - keypoints[nearest[paired], axis]))
+    _require(abs(offset) < 0.25,
+             f"flipping the image in {name} moves keypoints to S - {name} {offset:+.2f} px, not "
+             f"S - {name}: keypoints must be in COLMAP pixel convention (centre of the top-left "
+             "pixel at (0.5, 0.5)); OpenCV's puts it at (0, 0): add 0.5 to both coordinates")
+
+
 def check_matcher(plugin: Matcher, features: Features) -> None:
+    """Matching features with a permutation of themselves finds the permutation."""
     permutation = np.random.default_rng(0).permutation(len(features))
     matches = plugin.match(features, features.subset(permutation))
-    assert isinstance(matches, Matches)
-    assert matches.indices.dtype.kind == "i" and matches.scores.shape == (len(matches),)
-    assert len(matches) > 0.5 * len(features), "identical features should mostly match"
+    _require(isinstance(matches, Matches), f"match returned {type(matches).__name__}")
+    _require(matches.indices.dtype.kind == "i" and matches.scores.shape == (len(matches),),
+             "integer index pairs with one score each")
+    _require(len(matches) > 0.5 * len(features), "identical features should mostly match")
     inverse = np.argsort(permutation)
     correct = inverse[matches.indices[:, 0]] == matches.indices[:, 1]
-    assert correct.mean() > 0.95, "matching a set with its permutation must find the permutation"
+    _require(correct.mean() > 0.95,
+             "matching a set with its permutation must find the permutation")
     empty = features.subset(np.zeros(0, np.int64))
-    assert len(plugin.match(empty, features)) == 0 and len(plugin.match(features, empty)) == 0
+    _require(len(plugin.match(empty, features)) == 0 and len(plugin.match(features, empty)) == 0,
+             "matching with an empty set gives no matches")
 
 
 def check_global_descriptor(plugin: GlobalDescriptor) -> None:
+    """Unit (D,) float32 vectors that retrieve a shifted image; fitted state round-trips."""
     images = [textured_image(seed) for seed in range(4)]
     if plugin.requires_fit:
         plugin.fit(iter(images))
     vectors = np.stack([plugin.describe(image) for image in images])
-    assert vectors.dtype == np.float32 and vectors.ndim == 2
-    np.testing.assert_allclose(np.linalg.norm(vectors, axis=1), 1.0, atol=1e-4)
+    _require(vectors.dtype == np.float32 and vectors.ndim == 2,
+             f"descriptors must be (D,) float32, got {vectors.dtype} {vectors.shape[1:]}")
+    _require_close(np.linalg.norm(vectors, axis=1), np.ones(len(vectors)),
+                   "descriptors must be L2-normalised", atol=1e-4)
     shifted = np.roll(images[0], 7, axis=1)
     similarity = vectors @ plugin.describe(shifted)
-    assert similarity.argmax() == 0, "a shifted image must be most similar to its original"
+    _require(similarity.argmax() == 0, "a shifted image must be most similar to its original")
     state = plugin.state()
     if plugin.requires_fit:
         fresh = type(plugin)(plugin.params)
         fresh.load_state(state)
-        np.testing.assert_allclose(fresh.describe(images[1]), vectors[1], atol=1e-5)
+        _require_close(fresh.describe(images[1]), vectors[1],
+                       "a fresh instance with the saved state must describe alike", atol=1e-5)
 
 
 def check_named_global_descriptor(plugin: GlobalDescriptor, names: list[str]) -> np.ndarray:
     """The contract of a descriptor looked up by image name (``describes_pixels = False``):
     for ``names`` it holds, (D,) float32 unit vectors of one D, repeatable, and independent
     of the pixels passed along. Returns the (len(names), D) vectors."""
-    assert not plugin.describes_pixels, "pixel descriptors run check_global_descriptor"
-    assert type(plugin).describe_named is not GlobalDescriptor.describe_named, (
-        "a descriptor looked up by name must override describe_named"
-    )
-    assert names, "give the names of a few images the plugin holds"
+    _require(not plugin.describes_pixels, "pixel descriptors run check_global_descriptor")
+    _require(type(plugin).describe_named is not GlobalDescriptor.describe_named,
+             "a descriptor looked up by name must override describe_named")
+    _require(names, "give the names of a few images the plugin holds")
     image, other = textured_image(0), textured_image(1)
     vectors = [plugin.describe_named(name, image) for name in names]
     for name, vector in zip(names, vectors, strict=True):
-        assert vector.dtype == np.float32 and vector.ndim == 1, (
-            f"{name}: got {vector.dtype} {vector.shape}, want (D,) float32")
-        assert vector.shape == vectors[0].shape, f"{name}: every name needs one dimension D"
-        np.testing.assert_allclose(np.linalg.norm(vector), 1.0, atol=1e-4, err_msg=name)
-        np.testing.assert_array_equal(plugin.describe_named(name, other), vector,
-                                      f"{name}: a name's descriptor must not depend on pixels")
+        _require(vector.dtype == np.float32 and vector.ndim == 1,
+                 f"{name}: got {vector.dtype} {vector.shape}, want (D,) float32")
+        _require(vector.shape == vectors[0].shape, f"{name}: every name needs one dimension D")
+        _require_close(np.linalg.norm(vector), 1.0, f"{name}: not L2-normalised", atol=1e-4)
+        _require(np.array_equal(plugin.describe_named(name, other), vector),
+                 f"{name}: a name's descriptor must not depend on pixels")
     return np.stack(vectors)
 
 
 def check_pose_solver(plugin: PoseSolver, outlier_ratio: float = 0.3) -> PoseEstimate:
+    """An accurate pose from synthetic matches with outliers; none from 2 points."""
     rng = np.random.default_rng(0)
     camera = Camera("PINHOLE", 640, 480, (500.0, 500.0, 320.0, 240.0))
     truth = Pose.from_quaternion(np.array([0.98, 0.1, -0.15, 0.05]) / np.linalg.norm(
@@ -118,12 +189,15 @@ def check_pose_solver(plugin: PoseSolver, outlier_ratio: float = 0.3) -> PoseEst
     outliers = rng.random(200) < outlier_ratio
     pixels[outliers] = rng.uniform([0, 0], [640, 480], (outliers.sum(), 2))
     estimate = plugin.solve(pixels, points_world, camera)
-    assert estimate is not None, "no pose from 200 matches with 30% outliers"
-    assert estimate.inlier_mask.shape == (200,) and estimate.inlier_mask.dtype == bool
-    assert np.linalg.norm(estimate.cam_from_world.center - truth.center) < 0.05
-    assert rotation_error_deg(estimate.cam_from_world, truth) < 0.5
-    assert estimate.inlier_mask[~outliers].mean() > 0.9
-    assert plugin.solve(pixels[:2], points_world[:2], camera) is None, "2 points define no pose"
+    _require(estimate is not None, "no pose from 200 matches with 30% outliers")
+    _require(estimate.inlier_mask.shape == (200,) and estimate.inlier_mask.dtype == bool,
+             "the inlier mask must be (N,) bool")
+    _require(np.linalg.norm(estimate.cam_from_world.center - truth.center) < 0.05,
+             "position more than 5 cm off on clean synthetic matches")
+    _require(rotation_error_deg(estimate.cam_from_world, truth) < 0.5,
+             "rotation more than 0.5° off on clean synthetic matches")
+    _require(estimate.inlier_mask[~outliers].mean() > 0.9, "most true matches must be inliers")
+    _require(plugin.solve(pixels[:2], points_world[:2], camera) is None, "2 points define no pose")
     return estimate
 
 
@@ -139,9 +213,9 @@ def check_segmenter(
         return plugin.segment(image) if name is None else plugin.segment_named(name, image)
 
     labels = segment()
-    assert labels.shape == image.shape[:2], f"labels {labels.shape} for image {image.shape}"
-    assert labels.dtype.kind in "iu", f"labels must be integers, got {labels.dtype}"
-    np.testing.assert_array_equal(labels, segment(), "segmentation not repeatable")
+    _require(labels.shape == image.shape[:2], f"labels {labels.shape} for image {image.shape}")
+    _require(labels.dtype.kind in "iu", f"labels must be integers, got {labels.dtype}")
+    _require(np.array_equal(labels, segment()), "segmentation not repeatable")
     return labels
 
 
@@ -171,19 +245,21 @@ def filter_test_context(num: int = 200, seed: int = 0) -> FilterContext:
 
 def check_observation_filter(plugin: ObservationFilter) -> np.ndarray:
     """A boolean mask, one per row; an agreeing context keeps most rows; empty stays empty."""
-    assert plugin.applies_to in ("points", "matches"), plugin.applies_to
+    _require(plugin.applies_to in ("points", "matches"),
+             f"applies_to must be 'points' or 'matches', got {plugin.applies_to!r}")
     context = filter_test_context()
     if plugin.applies_to == "points":
         context.keypoints = context.query_labels = None
     mask = plugin.select(context)
-    assert mask.dtype == bool and mask.shape == (len(context.points3d),)
-    assert mask.mean() > 0.9, "a context built to satisfy every constraint must mostly pass"
+    _require(mask.dtype == bool and mask.shape == (len(context.points3d),),
+             f"the mask must be ({len(context.points3d)},) bool, got {mask.dtype} {mask.shape}")
+    _require(mask.mean() > 0.9, "a context built to satisfy every constraint must mostly pass")
     for name in plugin.required_attributes:
-        assert name in context.point_attributes, f"unknown required attribute {name!r}"
+        _require(name in context.point_attributes, f"unknown required attribute {name!r}")
     empty = filter_test_context(num=0)
     if plugin.applies_to == "points":
         empty.keypoints = empty.query_labels = None
-    assert plugin.select(empty).shape == (0,)
+    _require(plugin.select(empty).shape == (0,), "an empty context gives an empty mask")
     return mask
 
 
@@ -212,3 +288,22 @@ def check_plugin(plugin: Plugin) -> None:
         check_observation_filter(plugin)
     else:
         raise TypeError(f"no contract for plugins of kind {plugin.kind!r} yet")
+
+
+def contract_instance(cls: type[Plugin]) -> Plugin | str:
+    """The instance of ``cls`` that the contract suite checks, built with the params of
+    its ``contract_params()``; or the reason it cannot run the generic contract (a str)."""
+    if issubclass(cls, GlobalDescriptor) and not cls.describes_pixels:
+        return ("looks descriptors up by image name, so its contract needs names it holds: "
+                "call check_named_global_descriptor(plugin, names)")
+    params = cls.contract_params()
+    if isinstance(params, str):
+        return params
+    try:
+        return cls(cls.Params.model_validate(params))
+    except Exception as error:
+        raise ContractError(
+            f"{cls.kind} {cls.name!r} cannot be built with contract_params() {params}: "
+            f"{type(error).__name__}: {error}; a plugin that needs files (weights, data) "
+            "returns from contract_params() the params that find them, or why it cannot run"
+        ) from error

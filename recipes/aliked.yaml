@@ -1,0 +1,12 @@
+# ALIKED-n16 local features (Shiaoming/ALIKED, BSD-3-Clause) through kornia instead of SIFT;
+# the rest is the default recipe. `weights` is a bare file name, searched in $RLOCS_WEIGHTS,
+# then in the torch hub cache (docs/learned-features.md).
+extends: default.yaml
+name: aliked
+description: Default recipe with ALIKED-n16 local features.
+local_feature:
+  plugin: aliked
+  params:
+    weights: aliked-n16.pth
+    max_size: 1024
+    max_keypoints: 4096

@@ -1,0 +1,13 @@
+# DISK local features (cvlab-epfl/disk depth weights, Apache-2.0) through kornia instead of
+# SIFT; the rest is the default recipe. `weights` is a bare file name, searched in
+# $RLOCS_WEIGHTS, then in the torch hub cache (docs/learned-features.md); ../shared/weights
+# holds the same bytes as disk/disk-depth-save.pth, which the search also accepts.
+extends: default.yaml
+name: disk
+description: Default recipe with DISK (depth) local features.
+local_feature:
+  plugin: disk
+  params:
+    weights: depth-save.pth
+    max_size: 1024
+    max_keypoints: 4096

@@ -1,0 +1,12 @@
+# R2D2 local features (naver's r2d2_WASF_N16.pt, CC BY-NC-SA 3.0) instead of SIFT; the rest
+# is the default recipe. `weights` is a bare file name, searched in $RLOCS_WEIGHTS, then in the
+# torch hub cache (docs/learned-features.md); `download: true` fetches it when online.
+extends: default.yaml
+name: r2d2
+description: Default recipe with R2D2 (WASF N16) multi-scale local features.
+local_feature:
+  plugin: r2d2
+  params:
+    weights: r2d2_WASF_N16.pt
+    max_size: 1024
+    top_k: 5000
