@@ -25,7 +25,7 @@ from rlocs_core.localization.filtering import in_view, select_points
 from rlocs_core.localization.knn import knn_match
 from rlocs_core.localization.query import Query
 from rlocs_core.mapping import build_map
-from rlocs_core.observation_constraints import sample_labels
+from rlocs_core.mapping.observation_constraints import sample_labels
 from rlocs_core.registry import default_registry
 from rlocs_core.scene_map import SceneMap, load_map
 from rlocs_core.sessions import read_session

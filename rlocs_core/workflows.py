@@ -8,10 +8,10 @@ from pathlib import Path
 from typing import Any
 
 from rlocs_core import __version__
-from rlocs_core.cache import default_cache_dir
 from rlocs_core.errors import InputError, RecipeError, RlocsError
 from rlocs_core.evaluation import Evaluation, evaluate
 from rlocs_core.mapping import build_map
+from rlocs_core.mapping.cache import default_cache_dir
 from rlocs_core.outputs import (
     atomic_directory,
     check_output_directory,

@@ -25,7 +25,7 @@ from typing import Any
 
 import torch
 
-from rlocs_core.cache import file_digest
+from rlocs_core.digests import file_digest
 from rlocs_core.errors import InputError
 
 WEIGHTS_ENV = "RLOCS_WEIGHTS"

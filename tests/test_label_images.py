@@ -10,7 +10,7 @@ import pytest
 from rlocs_core.errors import InputError, PluginError
 from rlocs_core.images import read_image
 from rlocs_core.mapping import build_map
-from rlocs_core.observation_constraints import sample_labels
+from rlocs_core.mapping.observation_constraints import sample_labels
 from rlocs_core.point_attributes import SEMANTIC_LABEL, SEMANTIC_VOTE_SHARE
 from rlocs_core.recipe import load_recipe
 from rlocs_core.registry import default_registry

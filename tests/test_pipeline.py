@@ -4,9 +4,9 @@ import json
 
 import numpy as np
 
-from rlocs_core.cache import FeatureCache
 from rlocs_core.cli import main
 from rlocs_core.components import Components
+from rlocs_core.mapping.cache import FeatureCache
 from rlocs_core.recipe import load_recipe
 from rlocs_core.scene_map import load_map
 from rlocs_core.sessions import read_session

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rlocs_core.observation_constraints import (
+from rlocs_core.mapping.observation_constraints import (
     descriptor_medoids,
     point_attributes,
     sample_labels,

@@ -6,7 +6,7 @@ import numpy as np
 
 from rlocs_core.features import Features, Matches
 from rlocs_core.geometry import Camera, Pose
-from rlocs_core.triangulation import TriangulationInput, triangulate
+from rlocs_core.mapping.triangulation import TriangulationInput, triangulate
 
 CAMERA = Camera("PINHOLE", 640, 480, (500.0, 500.0, 320.0, 240.0))
 

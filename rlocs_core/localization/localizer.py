@@ -18,7 +18,7 @@ from rlocs_core.localization.coarse import coarse_pose
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import PoseFit, QueryResult
 from rlocs_core.localization.refinement import Refiner
-from rlocs_core.observation_constraints import sample_labels
+from rlocs_core.mapping.observation_constraints import sample_labels
 from rlocs_core.point_attributes import SEMANTIC_LABEL
 from rlocs_core.recipe import Recipe
 from rlocs_core.registry import Registry

@@ -16,15 +16,17 @@ from pathlib import Path
 import numpy as np
 
 from rlocs_core import __version__
-from rlocs_core.cache import FeatureCache
 from rlocs_core.components import Components
 from rlocs_core.errors import InputError
 from rlocs_core.executor import Executor
-from rlocs_core.extraction import extract_features
 from rlocs_core.features import Features, Matches
 from rlocs_core.geometry import Pose
 from rlocs_core.interfaces import GlobalDescriptor, Matcher, Segmenter
-from rlocs_core.observation_constraints import point_attributes, sample_labels
+from rlocs_core.mapping.cache import FeatureCache
+from rlocs_core.mapping.extraction import extract_features
+from rlocs_core.mapping.observation_constraints import point_attributes, sample_labels
+from rlocs_core.mapping.triangulation import TriangulatedPoints, TriangulationInput, triangulate
+from rlocs_core.mapping.two_view import epipolar_inliers
 from rlocs_core.outputs import atomic_directory, check_output_directory
 from rlocs_core.point_attributes import TRACK_LENGTH
 from rlocs_core.recipe import Recipe, recipe_snapshot, snapshot_to_yaml
@@ -39,8 +41,6 @@ from rlocs_core.sessions import (
     read_session,
     read_session_image,
 )
-from rlocs_core.triangulation import TriangulatedPoints, TriangulationInput, triangulate
-from rlocs_core.two_view import epipolar_inliers
 
 # Poses of the right convention explain 7-70x more verified matches than their inverses
 # (Strecha scenes, synthetic street), so inverses explaining twice as many is a clear sign

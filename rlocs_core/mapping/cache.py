@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from rlocs_core.digests import file_digest
 from rlocs_core.errors import DamagedCacheWarning
 from rlocs_core.features import DescriptorMetric, Features
 from rlocs_core.interfaces import Plugin
@@ -32,15 +33,6 @@ def default_cache_dir() -> Path:
         return Path(os.environ["RLOCS_CACHE"])
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
     return base / "rlocs"
-
-
-def file_digest(path: Path | str) -> str:
-    """SHA-256 of a file's bytes (for a plugin's ``weights_identity``)."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as file:
-        for block in iter(lambda: file.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def source_digest(cls: type) -> str | None:

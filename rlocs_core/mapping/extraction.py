@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from rlocs_core.cache import FeatureCache
 from rlocs_core.executor import Executor
 from rlocs_core.features import Features
 from rlocs_core.interfaces import LocalFeature
+from rlocs_core.mapping.cache import FeatureCache
 from rlocs_core.sessions import SessionImage, read_session_image
 
 
