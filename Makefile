@@ -19,8 +19,12 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/python -m pytest -q -rs
 
+# The figures of docs/benchmarks.md (about 30 minutes on 2 cores).
 benchmark: $(STAMP)
-	$(VENV)/bin/python benchmarks/localization.py
+	$(VENV)/bin/python benchmarks/localization.py --recipes coarse-pooled coarse-dbscan coarse-full default
+	$(VENV)/bin/python benchmarks/hard_queries.py
+	$(VENV)/bin/python benchmarks/distractors.py --recipes coarse-pooled coarse-dbscan coarse-full default
+	$(VENV)/bin/python benchmarks/filter_recall.py
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache .ruff_cache .hypothesis
