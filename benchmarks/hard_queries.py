@@ -63,14 +63,16 @@ def scene_sets(name: str, workdir: Path) -> tuple[Path, list[QuerySet], list[str
     return root / "mapping", [day, *night_variants(day, workdir)], []
 
 
-def night_variants(day: QuerySet, workdir: Path) -> list[QuerySet]:
-    """The day queries made night-like at each preset strength; same ground truth.
+def night_variants(day: QuerySet, workdir: Path,
+                   presets: list[str] | None = None) -> list[QuerySet]:
+    """The day queries made night-like at each preset strength (default: all); same ground
+    truth.
 
     Label images are keyed by name, so the synthetic street's labels still apply."""
     return [QuerySet(f"{day.label}/{preset}",
                      make_night_session(day.query_dir, workdir / "night" / day.label / preset,
-                                        settings), day.ground_truth)
-            for preset, settings in NIGHT_PRESETS.items()]
+                                        NIGHT_PRESETS[preset]), day.ground_truth)
+            for preset in (presets if presets is not None else list(NIGHT_PRESETS))]
 
 
 def refinement_effect(run: RecipeRun) -> dict[str, float] | None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 
 import numpy as np
@@ -21,13 +21,16 @@ class Features:
     """Local features of one image.
 
     keypoints: (N, 2) float32 pixels, COLMAP convention; scores: (N,) float32;
-    descriptors: (N, D) float32.
+    descriptors: (N, D) float32; image_size: (width, height) in pixels of the image the
+    keypoints lie in, for matchers that read geometry (LightGlue normalises keypoints by it).
+    None where the plugin does not say: the core fills it from the image or its camera.
     """
 
     keypoints: np.ndarray
     scores: np.ndarray
     descriptors: np.ndarray
     metric: DescriptorMetric = DescriptorMetric.L2
+    image_size: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.keypoints)
@@ -47,9 +50,14 @@ class Features:
         return int(self.descriptors.shape[1])
 
     def subset(self, indices: np.ndarray) -> Features:
-        return Features(
-            self.keypoints[indices], self.scores[indices], self.descriptors[indices], self.metric
-        )
+        return Features(self.keypoints[indices], self.scores[indices], self.descriptors[indices],
+                        self.metric, self.image_size)
+
+    def with_image_size(self, width: int, height: int) -> Features:
+        """These features with ``image_size`` (width, height) where the plugin left it None."""
+        if self.image_size is not None:
+            return self
+        return replace(self, image_size=(int(width), int(height)))
 
 
 @dataclass(frozen=True)

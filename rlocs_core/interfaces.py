@@ -59,9 +59,16 @@ class LocalFeature(Plugin):
 
 
 class Matcher(Plugin):
-    """Matches two sets of local features."""
+    """Matches two sets of local features.
+
+    Both sets come with ``image_size`` filled in by the core (``Features.image_size``).
+    """
 
     kind = "matcher"
+    #: the ``local_feature`` plugin names whose features this matcher can match, the first
+    #: being the one its contract runs on; None (the default): any descriptor. A recipe
+    #: pairing it with another local feature fails at load (``rlocs recipe check``).
+    accepts_features: ClassVar[tuple[str, ...] | None] = None
 
     @abstractmethod
     def match(self, a: Features, b: Features) -> Matches:

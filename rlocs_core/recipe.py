@@ -199,7 +199,25 @@ def load_recipe(
         _resolve_component(registry, COMPONENT_KINDS[stage], stage, component, blame)
     for where, component in recipe.filters():
         _resolve_component(registry, FILTER_KIND, where, component, blame)
+    _check_matcher_accepts(registry, recipe, blame)
     return recipe
+
+
+def _check_matcher_accepts(registry: Registry, recipe: Recipe, blame: Callable[[str], str]
+                           ) -> None:
+    """A matcher that names the local features it can match (``accepts_features``) must be
+    given one of them: LightGlue's weights are trained for one descriptor."""
+    matcher = registry.get("matcher", recipe.matcher.plugin).cls
+    accepted = matcher.accepts_features  # Matcher's default None: any descriptor
+    feature = recipe.local_feature.plugin
+    if accepted is None or feature in accepted:
+        return
+    raise RecipeError(
+        f"{blame('matcher.plugin')}: matcher.plugin: {recipe.matcher.plugin!r} matches only the "
+        f"features of local_feature {', '.join(map(repr, accepted))}, but local_feature.plugin "
+        f"is {feature!r}; set local_feature.plugin to {accepted[0]!r}, or choose a matcher for "
+        f"{feature!r} (e.g. mnn)"
+    )
 
 
 def _blame(path: Path, overrides: list[str] | tuple[str, ...]) -> Callable[[str], str]:

@@ -391,7 +391,10 @@ def _read_features(root: Path, keypoints_type: str, images: list[MapImage]
         if image.name not in scores or scores[image.name].shape != (len(keypoints),):
             raise _disagree(root, keypoints_file, KEYPOINT_SCORES,
                             f"{len(keypoints)} keypoints, not as many scores")
-        features[image.name] = Features(keypoints, scores[image.name], descriptors)
+        # The kapture files keep no image size; the image's camera has it.
+        size = (image.camera.width, image.camera.height)
+        features[image.name] = Features(keypoints, scores[image.name], descriptors,
+                                        image_size=size)
     return features
 
 

@@ -4,6 +4,7 @@ from rlocs_core.hookspecs import hookimpl
 from rlocs_plugins.densevlad import DenseVLAD
 from rlocs_plugins.kornia_features import Aliked, Disk
 from rlocs_plugins.label_images import LabelImages
+from rlocs_plugins.lightglue import LightGlueAliked
 from rlocs_plugins.mnn_matcher import MutualNearestNeighbourMatcher
 from rlocs_plugins.observation_filters import (
     ReprojectionFilter,
@@ -23,4 +24,4 @@ def rlocs_plugin_classes() -> list[type]:
     return [OpenCVSift, MutualNearestNeighbourMatcher, DenseVLAD, PycolmapPoseSolver,
             OpenCVPnPSolver, PrecomputedGlobalDescriptor, VisibilityConeFilter,
             SemanticConsistencyFilter, ReprojectionFilter, LabelImages,
-            R2D2, SuperPoint, Aliked, Disk]
+            R2D2, SuperPoint, Aliked, Disk, LightGlueAliked]

@@ -27,8 +27,8 @@ from rlocs_core.interfaces import LocalFeature
 from rlocs_plugins.weights import WeightsFile, file_sha256, resolve_weights
 
 
-class LearnedFeatureParams(BaseModel):
-    """Parameters every learned local feature takes; subclasses set ``weights``' default."""
+class TorchPluginParams(BaseModel):
+    """Parameters every plugin with a torch network takes; subclasses set ``weights``' default."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -39,6 +39,11 @@ class LearnedFeatureParams(BaseModel):
     download: bool = Field(False, description="fetch the official file when it is not found")
     device: Literal["auto", "cpu", "cuda"] = Field("auto", description="auto: CUDA when present")
     threads: int | None = Field(None, ge=1, description="torch CPU threads (process-wide)")
+
+
+class LearnedFeatureParams(TorchPluginParams):
+    """Parameters every learned local feature takes; subclasses set ``weights``' default."""
+
     max_size: int | None = Field(
         1024, ge=64, description="resize so the longer side is at most this; null: full size"
     )
@@ -90,6 +95,26 @@ def network_to_colmap(points: np.ndarray, scale: np.ndarray) -> np.ndarray:
     return ((points + 0.5) / scale).astype(np.float32)
 
 
+def prepare_torch(params: TorchPluginParams, weights_files: tuple[WeightsFile, ...]
+                  ) -> tuple[torch.device, Path]:
+    """Apply ``threads``, choose the device and resolve the weights file (the first of
+    ``weights_files`` is the default): what every torch plugin does before building."""
+    if params.threads is not None:
+        torch.set_num_threads(params.threads)
+    device = choose_device(params.device)
+    return device, resolve_weights(params.weights, weights_files, weights_files[0],
+                                   params.download)
+
+
+def weights_contract_params(weights_files: tuple[WeightsFile, ...]) -> dict[str, Any] | str:
+    """The defaults when the default weights file is found, else why not (the contract skips)."""
+    try:
+        resolve_weights(None, weights_files, weights_files[0])
+    except InputError as error:
+        return f"needs its weights: {error}"
+    return {}
+
+
 class TorchLocalFeature(LocalFeature):
     """A local feature computed by a torch network (see the module docstring)."""
 
@@ -99,12 +124,7 @@ class TorchLocalFeature(LocalFeature):
 
     def __init__(self, params: BaseModel | None = None) -> None:
         super().__init__(params)
-        if self.params.threads is not None:
-            torch.set_num_threads(self.params.threads)
-        self.device = choose_device(self.params.device)
-        self.weights_path = resolve_weights(
-            self.params.weights, self.weights_files, self.weights_files[0], self.params.download
-        )
+        self.device, self.weights_path = prepare_torch(self.params, self.weights_files)
         self.network = self.build_network(self.weights_path).to(self.device).eval()
 
     def weights_identity(self) -> str:
@@ -114,11 +134,7 @@ class TorchLocalFeature(LocalFeature):
     @classmethod
     def contract_params(cls) -> dict[str, Any] | str:
         """The defaults when the default weights file is found, else why not (skips)."""
-        try:
-            resolve_weights(None, cls.weights_files, cls.weights_files[0])
-        except InputError as error:
-            return f"needs its weights: {error}"
-        return {}
+        return weights_contract_params(cls.weights_files)
 
     @abstractmethod
     def build_network(self, weights: Path) -> torch.nn.Module:
@@ -144,14 +160,19 @@ class TorchLocalFeature(LocalFeature):
                 results[i] = _to_features(found, prepared[i][1])
         return results  # type: ignore[return-value]
 
-    @contextlib.contextmanager
-    def _inference(self) -> Iterator[None]:
-        # cuDNN's autotuner and its non-deterministic kernels would make two extractions of
-        # one image differ; CPU kernels are deterministic already.
-        with torch.inference_mode(), torch.backends.cudnn.flags(
-            enabled=True, benchmark=False, deterministic=True
-        ):
-            yield
+    def _inference(self) -> contextlib.AbstractContextManager[None]:
+        return deterministic_inference()
+
+
+@contextlib.contextmanager
+def deterministic_inference() -> Iterator[None]:
+    """Inference mode with deterministic cuDNN kernels."""
+    # cuDNN's autotuner and its non-deterministic kernels would make two runs on one image
+    # differ; CPU kernels are deterministic already.
+    with torch.inference_mode(), torch.backends.cudnn.flags(
+        enabled=True, benchmark=False, deterministic=True
+    ):
+        yield
 
 
 def _groups_by_shape(images: list[np.ndarray]) -> list[list[int]]:

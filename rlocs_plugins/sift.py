@@ -19,6 +19,8 @@ OPENCV_TO_COLMAP_PIXEL = 0.5
 
 
 class SiftParams(BaseModel):
+    """OpenCV SIFT's settings, the keypoint cap and an optional contrast normalisation."""
+
     model_config = ConfigDict(extra="forbid")
 
     max_keypoints: int = Field(8192, ge=1, description="keep the strongest N responses")
@@ -29,6 +31,16 @@ class SiftParams(BaseModel):
     sigma: float = Field(1.6, gt=0.0)
     precise_upscale: bool = Field(
         True, description="OpenCV's default 2x upscale shifts keypoints by +0.25 px; this fixes it"
+    )
+    clahe: bool = Field(
+        False, description="CLAHE (contrast-limited adaptive histogram equalisation) on the grey "
+        "image before detection: lifts dark, low-contrast images above the contrast threshold",
+    )
+    clahe_clip_limit: float = Field(
+        2.0, gt=0.0, description="CLAHE clip limit: the most a tile's contrast is amplified"
+    )
+    clahe_tile_grid: int = Field(
+        8, ge=1, description="CLAHE equalises each of tile_grid x tile_grid tiles on its own"
     )
 
 
@@ -49,9 +61,16 @@ class OpenCVSift(LocalFeature):
             sigma=p.sigma,
             enable_precise_upscale=p.precise_upscale,
         )
+        self._clahe = (
+            cv2.createCLAHE(p.clahe_clip_limit, (p.clahe_tile_grid, p.clahe_tile_grid))
+            if p.clahe else None
+        )
 
     def extract(self, image: np.ndarray) -> Features:
-        keypoints, descriptors = self._sift.detectAndCompute(to_grey(image), None)
+        grey = to_grey(image)
+        if self._clahe is not None:
+            grey = self._clahe.apply(grey)
+        keypoints, descriptors = self._sift.detectAndCompute(grey, None)
         if not keypoints:
             return Features(
                 np.zeros((0, 2), np.float32), np.zeros((0,), np.float32),

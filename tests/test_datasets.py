@@ -16,6 +16,7 @@ from rlocs_core.datasets import (
     image_rng,
     make_night_session,
 )
+from rlocs_core.datasets.night import NIGHT_PRESETS
 from rlocs_core.errors import InputError
 from rlocs_core.images import read_image
 from rlocs_core.sessions import read_session, read_trajectories
@@ -53,6 +54,42 @@ def test_degrade_is_deterministic_per_seed_and_darkens(day_image: np.ndarray) ->
     # The sodium cast: blue is cut far more than red.
     red, blue = first[..., 0].mean(), first[..., 2].mean()
     assert blue < 0.7 * red
+
+
+def noise_std(image: np.ndarray, settings: NightSettings) -> float:
+    """Std of the difference of two noise draws: the noise alone, the scene cancels."""
+    first = degrade(image, settings, np.random.default_rng(1)).astype(np.float32)
+    second = degrade(image, settings, np.random.default_rng(2)).astype(np.float32)
+    return float(np.std(first - second))
+
+
+def test_existing_presets_keep_auto_exposure_off() -> None:
+    assert NightSettings().auto_exposure_target is None
+    assert NIGHT_PRESETS["moderate"] == NightSettings()
+    assert NIGHT_PRESETS["dark"].auto_exposure_target is None
+
+
+def test_issue7_preset_is_deterministic_and_darker_before_auto_exposure(
+    day_image: np.ndarray,
+) -> None:
+    settings = NIGHT_PRESETS["issue7"]
+    first = degrade(day_image, settings, np.random.default_rng(3))
+    np.testing.assert_array_equal(first, degrade(day_image, settings, np.random.default_rng(3)))
+    unexposed = settings.model_copy(update={"auto_exposure_target": None})
+    dark = degrade(day_image, unexposed, np.random.default_rng(3))
+    assert dark.mean() < 0.3 * day_image.mean()
+
+
+def test_auto_exposure_brightens_back_and_amplifies_the_noise(day_image: np.ndarray) -> None:
+    settings = NIGHT_PRESETS["issue7"]
+    unexposed = settings.model_copy(update={"auto_exposure_target": None})
+    bright = degrade(day_image, settings, np.random.default_rng(3))
+    dark = degrade(day_image, unexposed, np.random.default_rng(3))
+    assert bright.mean() > 2.0 * dark.mean()
+    # Mean linear intensity near the target (clipping and JPEG move it a little).
+    linear = (bright.astype(np.float32) / 255.0) ** 2.2
+    assert abs(linear.mean() - settings.auto_exposure_target) < 0.3 * settings.auto_exposure_target
+    assert noise_std(day_image, settings) > 2.0 * noise_std(day_image, unexposed)
 
 
 def test_image_rng_depends_on_seed_and_name_only() -> None:

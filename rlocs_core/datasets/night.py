@@ -13,6 +13,18 @@ from 4096 (the cap) to 1021 as written by :func:`make_night_session`, 25 % kept;
 queries keep 23 % and 52 %, Herz-Jesus-P8's 28-45 %, entry-P10's (the most textured) 82-100 %.
 The defaults are set on fountain-P11, which blur hurts most (sigma 1.2 px alone leaves 34 %)
 and darkness next (exposure 0.15 alone leaves 5 %): stronger settings leave it next to nothing.
+
+The ``issue7`` preset is issue 7's night-like spec (gamma 1.8, exposure 0.15, sodium cast
+(1, 0.8, 0.55), 60 photons at full scale, read noise, auto exposure, blur 0.8 px, JPEG 70). Its
+auto exposure scales the noisy frame back to a mean of 0.18 linear, so SIFT no longer starves
+for contrast: it fills its cap with noise. The count of keypoints says little then; what
+survives is the share within 1.5 px of a day keypoint (day: every keypoint of an uncapped
+extraction). fountain-P11 query 0002.jpg as written by :func:`make_night_session`, ``sift``
+with max_keypoints 4096: 4096 keypoints, 225 of them (5.5 %) at a day keypoint; without the
+auto exposure (:func:`degrade` alone) 169 keypoints, 33 at a day keypoint. With the SIFT of
+``recipes/sift-night.yaml`` (CLAHE, contrast 0.02, 8192): 7838 keypoints, 427 at a day
+keypoint. Blur is applied before the noise, as the optics do, not after it as the issue lists
+it: a blur after the noise would smooth the noise away.
 """
 
 from __future__ import annotations
@@ -53,6 +65,11 @@ class NightSettings(BaseModel):
     read_noise: float = Field(0.002, ge=0.0, description="Gaussian read noise, linear std")
     blur_sigma_px: float = Field(0.6, ge=0.0, description="Gaussian blur sigma in pixels")
     jpeg_quality: int = Field(50, ge=1, le=100, description="simulated JPEG quality")
+    auto_exposure_target: float | None = Field(
+        None, gt=0.0, le=1.0,
+        description="mean linear intensity the noisy frame is scaled to (a camera's auto "
+        "exposure, which amplifies the noise with the signal); None: off",
+    )
     seed: int = Field(0, ge=0, description="seed of the noise, mixed with each image name")
 
 
@@ -62,6 +79,12 @@ class NightSettings(BaseModel):
 NIGHT_PRESETS: dict[str, NightSettings] = {
     "moderate": NightSettings(),
     "dark": NightSettings(exposure=0.2, blur_sigma_px=1.0, jpeg_quality=35),
+    # Issue 7's night-like spec (5 c): a dark shot at 60 photons full scale that the camera's
+    # auto exposure brightens back to mid-grey (0.18 linear, the day frames' mean), noise and all.
+    "issue7": NightSettings(
+        exposure=0.15, gamma=1.8, colour_gains=(1.0, 0.8, 0.55), photons_at_white=60.0,
+        read_noise=0.002, auto_exposure_target=0.18, blur_sigma_px=0.8, jpeg_quality=70,
+    ),
 }
 
 
@@ -84,7 +107,16 @@ def degrade(image: np.ndarray, settings: NightSettings, rng: np.random.Generator
     photons = rng.poisson(np.clip(linear, 0.0, None) * settings.photons_at_white)
     linear = photons.astype(np.float32) / settings.photons_at_white
     linear += rng.normal(0.0, settings.read_noise, linear.shape).astype(np.float32)
+    if settings.auto_exposure_target is not None:
+        linear = _auto_expose(linear, settings.auto_exposure_target)
     return _jpeg_round_trip(linear_to_srgb8(linear), settings.jpeg_quality)
+
+
+def _auto_expose(linear: np.ndarray, target: float) -> np.ndarray:
+    """Scale the frame so its mean is ``target``: after the noise, so the noise is amplified."""
+    mean = float(np.clip(linear, 0.0, None).mean())
+    # A black frame stays black: no gain brightens zero photons into anything.
+    return linear * (target / mean) if mean > 0.0 else linear
 
 
 def _jpeg_round_trip(rgb: np.ndarray, quality: int) -> np.ndarray:

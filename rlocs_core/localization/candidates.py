@@ -33,7 +33,9 @@ class CandidateMatcher:
         self._targets: dict[str, tuple[Features, np.ndarray]] = {}
         for image in scene_map.images:
             ids = scene_map.point_ids[image.name]
-            features = scene_map.features[image.name]
+            # A loaded map keeps no image sizes; its cameras have them.
+            features = scene_map.features[image.name].with_image_size(
+                image.camera.width, image.camera.height)
             if triangulated_only:
                 keep = np.flatnonzero(ids >= 0)
                 features, ids = features.subset(keep), ids[keep]

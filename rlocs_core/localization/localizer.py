@@ -116,6 +116,7 @@ class Localizer:
 
     def _query(self, name: str, pixels: np.ndarray, camera: Camera, timed) -> Query:
         features = self.components.local_feature.extract(pixels)
+        features = features.with_image_size(pixels.shape[1], pixels.shape[0])
         labels = None
         segmenter = self.components.segmenter
         if segmenter is not None:

@@ -17,8 +17,10 @@ def extract_features(
     def one(image: SessionImage) -> Features:
         cached = cache.load(image.path)
         if cached is not None:
-            return cached
-        features = extractor.extract(read_session_image(image))
+            # The cache keeps no image size: the session's camera has it.
+            return cached.with_image_size(image.camera.width, image.camera.height)
+        pixels = read_session_image(image)
+        features = extractor.extract(pixels).with_image_size(pixels.shape[1], pixels.shape[0])
         cache.store(image.path, features)
         return features
 

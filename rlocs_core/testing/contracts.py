@@ -83,9 +83,12 @@ def check_local_feature(plugin: LocalFeature) -> Features:
              "keypoints must lie in the image, in COLMAP pixel convention")
     again = plugin.extract(image)
     _require(np.array_equal(features.keypoints, again.keypoints), "extraction not repeatable")
+    _require(features.image_size in (None, (width, height)),
+             f"image_size must be (width, height) = {(width, height)}, got {features.image_size}")
     for axis in (0, 1):
         _check_pixel_convention(plugin, image, features.keypoints, axis)
-    return features
+    # As the core does before matching: matchers may read the image size.
+    return features.with_image_size(width, height)
 
 
 def _check_pixel_convention(
@@ -268,10 +271,7 @@ def check_plugin(plugin: Plugin) -> None:
     if isinstance(plugin, LocalFeature):
         check_local_feature(plugin)
     elif isinstance(plugin, Matcher):
-        from rlocs_core.registry import default_registry
-
-        sift = default_registry().create("local_feature", "sift", {})
-        check_matcher(plugin, check_local_feature(sift))
+        check_matcher(plugin, check_local_feature(matcher_contract_feature(plugin)))
     elif isinstance(plugin, GlobalDescriptor) and not plugin.describes_pixels:
         raise TypeError(
             f"global_descriptor {plugin.name!r} looks descriptors up by image name "
@@ -290,12 +290,37 @@ def check_plugin(plugin: Plugin) -> None:
         raise TypeError(f"no contract for plugins of kind {plugin.kind!r} yet")
 
 
+def _matcher_feature_params(cls: type[Matcher]) -> tuple[str, dict[str, Any] | str]:
+    """The local feature a matcher's contract runs on, the first it declares in
+    ``accepts_features`` (SIFT for one that takes any), and that feature's
+    ``contract_params()``: the params, or why it cannot be built here (a str)."""
+    from rlocs_core.registry import default_registry
+
+    name = cls.accepts_features[0] if cls.accepts_features else "sift"
+    return name, default_registry().get("local_feature", name).cls.contract_params()
+
+
+def matcher_contract_feature(plugin: Matcher) -> LocalFeature:
+    """The local feature a matcher's contract runs on (see ``_matcher_feature_params``)."""
+    from rlocs_core.registry import default_registry
+
+    name, params = _matcher_feature_params(type(plugin))
+    if isinstance(params, str):
+        raise ContractError(f"matcher {plugin.name!r} runs its contract on local_feature "
+                            f"{name!r}, which cannot be built here: {params}")
+    return default_registry().create("local_feature", name, params)
+
+
 def contract_instance(cls: type[Plugin]) -> Plugin | str:
     """The instance of ``cls`` that the contract suite checks, built with the params of
     its ``contract_params()``; or the reason it cannot run the generic contract (a str)."""
     if issubclass(cls, GlobalDescriptor) and not cls.describes_pixels:
         return ("looks descriptors up by image name, so its contract needs names it holds: "
                 "call check_named_global_descriptor(plugin, names)")
+    if issubclass(cls, Matcher):
+        feature, feature_params = _matcher_feature_params(cls)
+        if isinstance(feature_params, str):
+            return f"runs its contract on local_feature {feature!r}, which {feature_params}"
     params = cls.contract_params()
     if isinstance(params, str):
         return params
