@@ -41,6 +41,8 @@ from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
 
 STAGES = ["extraction", "segmentation", "retrieval", "matching", "pose", "refinement", "total"]
 SEMANTIC_RECIPES = {"oc-semantic"}
+# The strengths of docs/benchmarks.md's Table 5 (the `issue7` preset is local_features.py's).
+TABLE5_PRESETS = ["moderate", "dark"]
 # Below this change in position error a refinement neither helped nor hurt.
 UNCHANGED_M = 1e-4
 
@@ -52,7 +54,7 @@ def scene_sets(name: str, workdir: Path) -> tuple[Path, list[QuerySet], list[str
         sets = [QuerySet(f"synthetic/{s}", root / s,
                          root / "ground_truth" / s / "trajectories.txt")
                 for s in ("query_day", "query_night")]
-        sets += night_variants(sets[0], workdir)
+        sets += night_variants(sets[0], workdir, TABLE5_PRESETS)
         labels = [str(root / "annotations" / s) for s in ("mapping", "query_day", "query_night")]
         return root / "mapping", sets, labels
     root = STRECHA / name
@@ -60,7 +62,7 @@ def scene_sets(name: str, workdir: Path) -> tuple[Path, list[QuerySet], list[str
         print(f"skipping {name}: {root} is absent")
         return None
     day = QuerySet(name, root / "query", root / "ground_truth" / "trajectories.txt")
-    return root / "mapping", [day, *night_variants(day, workdir)], []
+    return root / "mapping", [day, *night_variants(day, workdir, TABLE5_PRESETS)], []
 
 
 def night_variants(day: QuerySet, workdir: Path,
