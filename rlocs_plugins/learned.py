@@ -115,10 +115,12 @@ def weights_contract_params(weights_files: tuple[WeightsFile, ...]) -> dict[str,
     return {}
 
 
-class TorchLocalFeature(LocalFeature):
-    """A local feature computed by a torch network (see the module docstring)."""
+class TorchNetworkPlugin:
+    """What every torch plugin with official weights shares, mixed into its plugin kind:
+    threads, device and weights resolved at construction, the network built and put in
+    evaluation mode, the weights' digest as identity, and a contract that skips without
+    them. Subclasses set ``weights_files`` and implement ``build_network``."""
 
-    Params: ClassVar[type[BaseModel]] = LearnedFeatureParams
     #: the official weight files this plugin loads; the first is the default
     weights_files: ClassVar[tuple[WeightsFile, ...]] = ()
 
@@ -128,7 +130,7 @@ class TorchLocalFeature(LocalFeature):
         self.network = self.build_network(self.weights_path).to(self.device).eval()
 
     def weights_identity(self) -> str:
-        """The sha256 of the loaded weights: cached features never outlive their weights."""
+        """The sha256 of the loaded weights: cached results never outlive their weights."""
         return file_sha256(self.weights_path)
 
     @classmethod
@@ -139,6 +141,12 @@ class TorchLocalFeature(LocalFeature):
     @abstractmethod
     def build_network(self, weights: Path) -> torch.nn.Module:
         """The network with the weights of file ``weights`` loaded strictly."""
+
+
+class TorchLocalFeature(TorchNetworkPlugin, LocalFeature):
+    """A local feature computed by a torch network (see the module docstring)."""
+
+    Params: ClassVar[type[BaseModel]] = LearnedFeatureParams
 
     @abstractmethod
     def detect(self, images: torch.Tensor) -> list[Detections]:

@@ -10,7 +10,7 @@ normalised by the image size, which ``Features.image_size`` carries.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import kornia.feature as KF
 import numpy as np
@@ -19,18 +19,8 @@ from pydantic import BaseModel, Field
 
 from rlocs_core.features import Features, Matches
 from rlocs_core.interfaces import Matcher
-from rlocs_plugins.learned import (
-    TorchPluginParams,
-    deterministic_inference,
-    prepare_torch,
-    weights_contract_params,
-)
-from rlocs_plugins.weights import (
-    WeightsFile,
-    file_sha256,
-    load_checkpoint,
-    load_state_dict_strictly,
-)
+from rlocs_plugins.learned import TorchNetworkPlugin, TorchPluginParams, deterministic_inference
+from rlocs_plugins.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
 
 LIGHTGLUE_ALIKED_WEIGHTS = (
     # kornia caches the same bytes in the torch hub cache as aliked_lightglue_v0-1_arxiv-pth.
@@ -60,26 +50,13 @@ class LightGlueParams(TorchPluginParams):
     )
 
 
-class LightGlueAliked(Matcher):
+class LightGlueAliked(TorchNetworkPlugin, Matcher):
     """LightGlue (Lindenberger et al., ICCV 2023) trained on ALIKED features."""
 
     name = "lightglue"
     Params: ClassVar[type[BaseModel]] = LightGlueParams
     accepts_features = ("aliked",)
     weights_files = LIGHTGLUE_ALIKED_WEIGHTS
-
-    def __init__(self, params: BaseModel | None = None) -> None:
-        super().__init__(params)
-        self.device, self.weights_path = prepare_torch(self.params, self.weights_files)
-        self.network = self.build_network(self.weights_path).to(self.device).eval()
-
-    def weights_identity(self) -> str:
-        return file_sha256(self.weights_path)
-
-    @classmethod
-    def contract_params(cls) -> dict[str, Any] | str:
-        """The defaults when the checkpoint is found, else why not (skips)."""
-        return weights_contract_params(cls.weights_files)
 
     def build_network(self, weights: Path) -> torch.nn.Module:
         """kornia's LightGlue with ALIKED's architecture and no download, loaded strictly."""
