@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -21,9 +20,7 @@ from rlocs_core.scene_map import load_map
 from rlocs_core.sessions import (
     RecordKey,
     Session,
-    SessionImage,
     read_session,
-    read_session_image,
     trajectories_to_kapture,
 )
 
@@ -71,23 +68,11 @@ def localize_session(
     localizer = Localizer(load_map(Path(map_dir)), recipe, registry)
     map_load_seconds = time.perf_counter() - start
     executor = Executor(recipe.execution.workers, show_progress)
-    results = list(executor.map(partial(_localize_checked, localizer), session.images,
-                                "queries"))
+    results = list(executor.map(localizer.localize_file, session.images, "queries"))
     run = LocalizationRun(session, results, map_load_seconds)
     with atomic_directory(Path(out_dir), inputs) as staging:
         write_results(run, staging, recipe_snapshot(recipe, registry), Path(map_dir))
     return run
-
-
-def _localize_checked(localizer: Localizer, image: SessionImage) -> QueryResult:
-    """Localize one query once its pixels are known to have its camera's size.
-
-    The Localizer takes the camera's word for the image size, and a query scaled after
-    calibration would come back "localized", metres off; reading the image here costs a
-    second decode per query, outside the timed stages.
-    """
-    read_session_image(image)
-    return localizer.localize_file(image)
 
 
 def write_results(run: LocalizationRun, out: Path, snapshot: dict[str, Any], map_dir: Path):

@@ -132,3 +132,16 @@ def test_bad_observation_filter_params_name_the_filter_and_key(capsys):
         capsys, "observation_filters=[{plugin: visibility_cone, params: {angle_slack: 0.5}}]")
     assert code != 0
     assert "observation_filters[0].params" in err and "angle_slack" in err
+
+
+def test_the_python_api_rejects_an_image_of_another_size_than_its_camera(small_scene,
+                                                                         small_map):
+    from rlocs_core.images import read_image
+    from rlocs_core.sessions import read_session
+
+    localizer = Localizer(load_map(small_map), load_recipe(DEFAULT_RECIPE))
+    image = read_session(small_scene / "query_day", require_poses=False).images[0]
+    pixels = read_image(image.path)
+    assert localizer.localize(image.name, pixels, image.camera).localized
+    with pytest.raises(InputError, match=rf"{image.name} is 160x120 pixels.*320x240"):
+        localizer.localize(image.name, pixels[::2, ::2], image.camera)

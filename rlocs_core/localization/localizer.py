@@ -12,7 +12,7 @@ import numpy as np
 from rlocs_core.components import Components
 from rlocs_core.errors import InputError
 from rlocs_core.geometry import Camera
-from rlocs_core.images import read_image
+from rlocs_core.images import check_image_size, read_image
 from rlocs_core.localization.candidates import CandidateMatcher, retrieve
 from rlocs_core.localization.coarse import coarse_pose
 from rlocs_core.localization.query import Query
@@ -82,6 +82,7 @@ class Localizer:
         """Localize an image on disk; ``seconds`` covers reading the file too."""
         start = time.perf_counter()
         pixels = read_image(image.path)
+        check_image_size(pixels, image.camera, image.path)  # the message names the file
         read_seconds = time.perf_counter() - start
         result = self.localize(image.name, pixels, image.camera)
         result.seconds = {"read": read_seconds, **result.seconds,
@@ -89,7 +90,9 @@ class Localizer:
         return result
 
     def localize(self, name: str, pixels: np.ndarray, camera: Camera) -> QueryResult:
-        """Localize an RGB uint8 image taken with ``camera``."""
+        """Localize an RGB uint8 image taken with ``camera``; an image of another size than
+        the camera's is an ``InputError``: its intrinsics would not apply."""
+        check_image_size(pixels, camera, name)
         seconds: dict[str, float] = {}
 
         def timed(stage: str, step: Callable[[], T]) -> T:
