@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -71,6 +72,15 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_command = partial(commands.add_parser, parents=[common])
 
+    _add_inspection_commands(add_command)
+    _add_mapping_commands(add_command)
+    _add_evaluation_commands(add_command)
+    _add_demo_command(add_command)
+    return parser
+
+
+def _add_inspection_commands(add_command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`plugins` and `recipe check`: what is installed, what a recipe resolves to."""
     plugins = add_command("plugins", help="list installed plugins",
                                   description="List every plugin found through entry points.")
     plugins.add_argument("--verbose", action="store_true", help="show each plugin's parameters")
@@ -86,6 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_recipe_arguments(check)
     check.set_defaults(handler=command_recipe_check)
 
+
+def _add_mapping_commands(add_command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`map` and `localize`: the two halves of the pipeline."""
     mapping = add_command(
         "map", help="build a map from a mapping session with known poses",
         description="Extract features, pick pairs, match, verify with the known poses, "
@@ -109,6 +122,9 @@ def build_parser() -> argparse.ArgumentParser:
     localize.add_argument("--out", type=Path, required=True, help="results directory to write")
     localize.set_defaults(handler=command_localize)
 
+
+def _add_evaluation_commands(add_command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`evaluate`, and `run` (map + localize + evaluate)."""
     evaluate = add_command(
         "evaluate", help="compare estimated poses with ground truth",
         description="Position and rotation errors per query, recall at thresholds, medians.",
@@ -139,6 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_thresholds_argument(run)
     run.set_defaults(handler=command_run)
 
+
+def _add_demo_command(add_command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`demo`: the synthetic street end to end."""
     demo = add_command(
         "demo", help="generate a synthetic street and localize day and night queries",
         description="Render the default synthetic scene, build its map and print the "
@@ -149,7 +168,6 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=int, default=0, help="seed of the synthetic scene")
     _add_cache_arguments(demo)
     demo.set_defaults(handler=command_demo)
-    return parser
 
 
 def _merge_recipe_arguments(parser: argparse.ArgumentParser, args: Any) -> None:
