@@ -98,8 +98,9 @@ def command_plugins(args: Any) -> None:
         for p in plugins:
             print(f"\n{p.kind} {p.name}:")
             for field, info in p.cls.Params.model_fields.items():
-                default = info.get_default(call_default_factory=True)
-                print(f"  {field} = {default!r}  {info.description or ''}".rstrip())
+                default = ("(required)" if info.is_required()
+                           else repr(info.get_default(call_default_factory=True)))
+                print(f"  {field} = {default}  {info.description or ''}".rstrip())
 
 
 def command_recipe_check(args: Any) -> None:

@@ -49,6 +49,7 @@ def test_plugins_verbose_shows_parameters_with_defaults(capsys):
     output = capsys.readouterr().out
     assert "patch_sizes_px = [16.0, 24.0, 32.0]" in output
     assert "ratio_threshold = 0.8  max d1/d2 (Lowe)" in output
+    assert "roots = (required)" in output and "PydanticUndefined" not in output
 
 
 @pytest.mark.parametrize(("argv", "quiet"), [
