@@ -25,10 +25,10 @@ class CoarseOutcome:
 def coarse_pose(query: Query, candidates: list[Candidate], settings: CoarseSettings,
                 solver: PoseSolver, scene_map: SceneMap) -> CoarseOutcome:
     """The coarse stage the recipe asks for; ``failure`` names why there is no pose."""
-    pooled = Correspondences.pooled([c.correspondences for c in candidates])
-    if len(pooled) == 0:
+    if not any(len(c.correspondences) for c in candidates):
         return CoarseOutcome(None, "no_matches")
     if settings.pose == "pooled":
+        pooled = Correspondences.pooled([c.correspondences for c in candidates])
         fit = solve(solver, query, pooled, scene_map)
         return CoarseOutcome(fit, None if fit else "no_pose")
     solve_candidates(candidates, solver, query, scene_map, settings.min_candidate_inliers)
