@@ -4,18 +4,24 @@ PYTHON ?= python3.11
 VENV := .venv
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint benchmark clean
+.PHONY: demo test lint benchmark clean browser
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
-	$(VENV)/bin/python -m pip install --quiet -e '.[dev]'
+	$(VENV)/bin/python -m pip install --quiet -e '.[dev,ray,tflite]'
 	touch $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/rlocs demo --out demo_out
 
-test: $(STAMP)
+# The browser tests drive Debian's Chromium through Playwright (Playwright's own browser
+# download needs a CDN). Without root or apt the tests that need it skip, saying why.
+browser:
+	@command -v chromium >/dev/null 2>&1 || (apt-get update -qq && apt-get install -y -qq chromium >/dev/null) \
+		|| echo "make: could not install chromium; the browser tests will skip"
+
+test: $(STAMP) browser
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/python -m pytest -q -rs
 

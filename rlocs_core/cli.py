@@ -75,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_inspection_commands(add_command)
     _add_mapping_commands(add_command)
     _add_evaluation_commands(add_command)
+    _add_run_command(add_command)
     _add_demo_command(add_command)
     return parser
 
@@ -123,10 +124,24 @@ def _add_mapping_commands(add_command: Callable[..., argparse.ArgumentParser]) -
     localize.set_defaults(handler=command_localize)
 
 
+EVALUATION_KINDS = ("localization",)
+"""Sub-commands of `rlocs evaluate`; a bare `rlocs evaluate RESULTS` means `localization`."""
+
+
 def _add_evaluation_commands(add_command: Callable[..., argparse.ArgumentParser]) -> None:
-    """`evaluate`, and `run` (map + localize + evaluate)."""
+    """`evaluate KIND`: one sub-command per kind of output evaluated."""
     evaluate = add_command(
-        "evaluate", help="compare estimated poses with ground truth",
+        "evaluate", help="evaluate localization results (or other outputs) against ground truth",
+        description="`rlocs evaluate localization RESULTS ...` (the default: `rlocs evaluate "
+                    "RESULTS ...` means the same).",
+    )
+    kinds = evaluate.add_subparsers(dest="evaluate_kind", required=True, metavar="KIND")
+    _add_evaluate_localization(kinds)
+
+
+def _add_evaluate_localization(kinds: Any) -> None:
+    evaluate = kinds.add_parser(
+        "localization", help="compare estimated poses with ground truth",
         description="Position and rotation errors per query, recall at thresholds, medians.",
     )
     evaluate.add_argument("results", type=Path,
@@ -140,6 +155,9 @@ def _add_evaluation_commands(add_command: Callable[..., argparse.ArgumentParser]
     _add_thresholds_argument(evaluate)
     evaluate.set_defaults(handler=command_evaluate)
 
+
+def _add_run_command(add_command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`run`: map + localize + evaluate."""
     run = add_command(
         "run", help="map + localize + evaluate in one go",
         description="Writes OUT/map, OUT/localization, OUT/evaluation.json and "
@@ -181,10 +199,22 @@ def _merge_recipe_arguments(parser: argparse.ArgumentParser, args: Any) -> None:
     args.recipe = option
 
 
+def _default_evaluation_kind(argv: list[str]) -> list[str]:
+    """`rlocs evaluate RESULTS ...` (the form before sub-commands) means `evaluate localization`."""
+    commands = [at for at, word in enumerate(argv) if not word.startswith("-")]
+    if not commands or argv[commands[0]] != "evaluate":
+        return argv
+    at = commands[0] + 1
+    if at < len(argv) and argv[at] not in EVALUATION_KINDS and argv[at] not in ("-h", "--help"):
+        return [*argv[:at], "localization", *argv[at:]]
+    return argv
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (2 for an error the user can fix)."""
     parser = build_parser()
-    args: Any = parser.parse_args(argv)
+    args: Any = parser.parse_args(_default_evaluation_kind(
+        list(sys.argv[1:] if argv is None else argv)))
     _merge_recipe_arguments(parser, args)
     try:
         args.handler(args)

@@ -70,3 +70,32 @@ def small_map(small_scene, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("map") / "map"
     build_map(load_recipe(DEFAULT_RECIPE), small_scene / "mapping", out, None, show_progress=False)
     return out
+
+
+CHROMIUM = Path(os.environ.get("RLOCS_CHROMIUM", "/usr/bin/chromium"))
+# Flags for a closed network: without the background-networking ones Chromium keeps
+# trying to reach Google's hosts and floods the log with refused connections.
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync"]
+
+
+@pytest.fixture
+def browser_page():
+    """A Playwright page in headless Debian Chromium; ``page.console_errors`` collects the
+    console's errors and uncaught exceptions. Skips where Chromium is absent."""
+    if not CHROMIUM.is_file():
+        pytest.skip(f"{CHROMIUM} is absent: `make browser` installs Debian's chromium "
+                    "(or set RLOCS_CHROMIUM)")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=str(CHROMIUM), headless=True,
+                                             args=CHROMIUM_ARGS)
+        page = browser.new_page()
+        page.console_errors = []
+        page.on("console", lambda message: message.type == "error"
+                and page.console_errors.append(message.text))
+        page.on("pageerror", lambda error: page.console_errors.append(str(error)))
+        yield page
+        browser.close()
