@@ -38,12 +38,17 @@ from hard_queries import night_variants
 THRESHOLDS = PAPER_THRESHOLDS + FINE_THRESHOLDS
 FINEST = THRESHOLDS.index((0.05, 0.5))
 STAGES = ["extraction", "retrieval", "matching", "pose", "refinement", "total"]
-RECIPES = ["default", "sift-night", "aliked", "disk", "r2d2"]
+RECIPES = ["default", "sift-night", "aliked", "disk", "r2d2", "aliked-lightglue",
+           "hybrid-r2d2-sift"]
 PRESETS = ["issue7", "dark"]
 # The full R2D2 network takes ~20 s per 1024-px image on this CPU; the faster checkpoint at
 # 768 px keeps the whole benchmark within ~25 minutes (docs/learned-features.md, "Speed").
-CPU_OVERRIDES = {"r2d2": ["local_feature.params.weights=faster2d2_WASF_N16.pt",
-                          "local_feature.params.max_size=768"]}
+R2D2_CPU = ["weights=faster2d2_WASF_N16.pt", "max_size=768"]
+CPU_OVERRIDES = {
+    "r2d2": [f"local_feature.params.{value}" for value in R2D2_CPU],
+    "hybrid-r2d2-sift": [f"local_feature.params.features.0.params.{value}"
+                         for value in R2D2_CPU],
+}
 SHARED_WEIGHTS = REPO.parent / "shared" / "weights"
 
 
