@@ -15,9 +15,9 @@ from rlocs_core.point_attributes import (
     SEMANTIC_VOTE_SHARE,
 )
 
-# Cityscapes train ids: classes that look alike across a boundary, and classes that move.
-CITYSCAPES_GROUPS = [[0, 1], [2, 3, 4], [5, 6, 7], [8, 9], [10]]
-CITYSCAPES_DYNAMIC = [11, 12, 13, 14, 15, 16, 17, 18]
+# Cityscapes train ids: classes that look alike across a boundary, and classes that move;
+# one definition shared with the segmenters (docs/segmentation.md).
+from rlocs_core.segmentation.labels import CITYSCAPES_DYNAMIC, CITYSCAPES_GROUPS
 
 
 class ConeParams(BaseModel):
