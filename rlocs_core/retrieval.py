@@ -2,25 +2,48 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
+from rlocs_core.errors import PluginError
 from rlocs_core.geometry import Pose
+from rlocs_core.search import SearchIndex, SearchSettings
 
 
-def top_k(queries: np.ndarray, database: np.ndarray, k: int) -> np.ndarray:
-    """(Q, min(k, N)) database indices by decreasing cosine similarity."""
-    similarity = np.atleast_2d(queries) @ database.T
-    k = min(k, database.shape[0])
-    # Stable sort on -similarity: ties are broken by database order, reproducibly.
-    return np.argsort(-similarity, axis=1, kind="stable")[:, :k]
+def top_k(queries: np.ndarray, database: np.ndarray, k: int,
+          settings: SearchSettings | None = None) -> np.ndarray:
+    """(Q, min(k, N)) database indices by decreasing inner product (cosine similarity of
+    unit vectors); ties by database order, reproducibly (``rlocs_core.search``)."""
+    return SearchIndex(database, settings).search(queries, k)[1]
 
 
-def retrieval_pairs(descriptors: np.ndarray, k: int) -> list[tuple[int, int]]:
+def retrieval_pairs(descriptors: np.ndarray, k: int,
+                    settings: SearchSettings | None = None) -> list[tuple[int, int]]:
     """Each image with its k most similar others; pairs (i, j), i < j, without repeats."""
-    similarity = descriptors @ descriptors.T
-    np.fill_diagonal(similarity, -np.inf)
-    neighbours = np.argsort(-similarity, axis=1, kind="stable")[:, : min(k, len(descriptors) - 1)]
-    return sorted({(min(i, j), max(i, j)) for i, row in enumerate(neighbours) for j in row})
+    if len(descriptors) < 2:
+        return []
+    index = SearchIndex(descriptors, settings)
+    k = min(k, len(descriptors) - 1)
+    _, neighbours = index.search(descriptors, k + 1)  # one more: the image itself
+    pairs = set()
+    for i, row in enumerate(neighbours):
+        others = [int(j) for j in row if j != i and j >= 0][:k]
+        pairs.update((min(i, j), max(i, j)) for j in others)
+    return sorted(pairs)
+
+
+def ordered_descriptors(described: Mapping[str, np.ndarray], names: list[str],
+                        plugin: str) -> np.ndarray:
+    """(N, D) float32 rows of ``described`` in the order of ``names``; every name needed."""
+    missing = [name for name in names if name not in described]
+    if missing:
+        raise PluginError(
+            f"global_descriptor {plugin}: fit_describe returned no descriptor for "
+            f"{len(missing)} of {len(names)} mapping images (e.g. {missing[0]}); it must "
+            "describe every image it is given"
+        )
+    return np.stack([np.asarray(described[name], np.float32) for name in names])
 
 
 def pose_proximity_pairs(

@@ -7,7 +7,10 @@ intra-normalised, power-normalised and L2-normalised. The codebook is saved with
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import tempfile
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import ClassVar
 
 import cv2
 import numpy as np
@@ -33,7 +36,9 @@ class DenseVladParams(BaseModel):
         description="widths of the 4x4-cell SIFT descriptor sampled at every grid point",
     )
     power: float = Field(0.5, gt=0.0, le=1.0, description="signed power normalisation exponent")
-    max_fit_descriptors: int = Field(200_000, ge=1000, description="sample size for k-means")
+    max_fit_descriptors: int = Field(
+        200_000, ge=1000, description="k-means runs on a uniform sample of this many dense "
+        "descriptors of the mapping images (a streamed reservoir)")
     seed: int = 0
 
 
@@ -43,14 +48,18 @@ class DenseVLAD(GlobalDescriptor):
     name = "densevlad"
     Params = DenseVladParams
     requires_fit = True
+    #: dense SIFT held in memory by ``fit_describe`` (about 1.5 MB per image at the default
+    #: 640 px); the rest waits in a temporary directory ($TMPDIR) until the codebook exists
+    sift_memory_bytes: ClassVar[int] = 1 << 30
 
     def __init__(self, params: DenseVladParams | None = None) -> None:
         super().__init__(params)
         self._sift = cv2.SIFT_create()
         self._centroids: np.ndarray | None = None
 
-    def dense_descriptors(self, image: np.ndarray) -> np.ndarray:
-        """(N, 128) RootSIFT descriptors on the dense grid."""
+    def dense_sift(self, image: np.ndarray) -> np.ndarray:
+        """(N, 128) uint8 SIFT on the dense grid: OpenCV's values are whole numbers 0..255,
+        so uint8 holds them exactly in a quarter of the memory."""
         grey = to_grey(image)
         scale = self.params.image_max_side / max(grey.shape)
         if scale < 1.0:
@@ -65,26 +74,43 @@ class DenseVLAD(GlobalDescriptor):
         ]
         _, descriptors = self._sift.compute(grey, keypoints)
         if descriptors is None:
-            return np.zeros((0, 128), np.float32)
-        return root_sift(descriptors)
+            return np.zeros((0, 128), np.uint8)
+        return np.rint(descriptors).astype(np.uint8)
+
+    def dense_descriptors(self, image: np.ndarray) -> np.ndarray:
+        """(N, 128) RootSIFT descriptors on the dense grid."""
+        return root_sift(self.dense_sift(image))
 
     def fit(self, images: Iterable[np.ndarray]) -> None:
-        rng = np.random.default_rng(self.params.seed)
-        per_image = [self.dense_descriptors(image) for image in images]
-        descriptors = np.concatenate(per_image) if per_image else np.zeros((0, 128), np.float32)
-        if len(descriptors) < self.params.clusters:
+        reservoir = DescriptorReservoir(self.params.max_fit_descriptors, self.params.seed)
+        for image in images:
+            reservoir.add(self.dense_descriptors(image))
+        self._fit_codebook(reservoir)
+
+    def fit_describe(self, images: Iterable[tuple[str, np.ndarray]]) -> dict[str, np.ndarray]:
+        """Codebook and descriptors from one dense-SIFT pass over the mapping images: each
+        image's SIFT is kept (uint8; spilled to a temporary directory beyond
+        ``sift_memory_bytes``) until the codebook exists, then aggregated."""
+        reservoir = DescriptorReservoir(self.params.max_fit_descriptors, self.params.seed)
+        with SiftStore(self.sift_memory_bytes) as store:
+            for name, image in images:
+                sift = self.dense_sift(image)
+                reservoir.add(root_sift(sift))
+                store.put(name, sift)
+            self._fit_codebook(reservoir)
+            return {name: self._vlad(root_sift(sift)) for name, sift in store.items()}
+
+    def _fit_codebook(self, reservoir: DescriptorReservoir) -> None:
+        if reservoir.seen < self.params.clusters:
             raise InputError(
-                f"densevlad: {len(descriptors)} dense descriptors from the mapping images are "
+                f"densevlad: {reservoir.seen} dense descriptors from the mapping images are "
                 f"too few for {self.params.clusters} clusters; lower global_descriptor.params."
                 "clusters or add mapping images"
             )
-        if len(descriptors) > self.params.max_fit_descriptors:
-            keep = rng.choice(len(descriptors), self.params.max_fit_descriptors, replace=False)
-            descriptors = descriptors[np.sort(keep)]
         kmeans = MiniBatchKMeans(
             n_clusters=self.params.clusters, random_state=self.params.seed, n_init=3,
             batch_size=4096,
-        ).fit(descriptors)
+        ).fit(reservoir.sample())
         self._centroids = kmeans.cluster_centers_.astype(np.float32)
 
     def state(self) -> dict[str, np.ndarray]:
@@ -102,7 +128,10 @@ class DenseVLAD(GlobalDescriptor):
     def describe(self, image: np.ndarray) -> np.ndarray:
         if self._centroids is None:
             raise RuntimeError("densevlad: describe() needs a codebook: call fit() or load_state()")
-        descriptors = self.dense_descriptors(image)
+        return self._vlad(self.dense_descriptors(image))
+
+    def _vlad(self, descriptors: np.ndarray) -> np.ndarray:
+        """VLAD of (N, 128) RootSIFT against the codebook: intra-, power-, L2-normalised."""
         k = len(self._centroids)
         vlad = np.zeros((k, 128), np.float32)
         if len(descriptors):
@@ -116,3 +145,74 @@ class DenseVLAD(GlobalDescriptor):
         vlad = l2_normalise(vlad)  # intra-normalisation against bursty clusters
         vlad = np.sign(vlad) * np.abs(vlad) ** self.params.power
         return l2_normalise(vlad.reshape(-1))
+
+
+class DescriptorReservoir:
+    """A uniform random sample of at most ``capacity`` of the rows added, in bounded memory
+    (Vitter's algorithm R, seeded). While fewer rows than ``capacity`` came, it holds them
+    all, in order."""
+
+    def __init__(self, capacity: int, seed: int) -> None:
+        self.capacity = capacity
+        self.seen = 0
+        self._rng = np.random.default_rng(seed)
+        self._chunks: list[np.ndarray] = []
+        self._full: np.ndarray | None = None
+
+    def add(self, rows: np.ndarray) -> None:
+        if self._full is None:
+            take = min(self.capacity - self.seen, len(rows))
+            self._chunks.append(rows[:take].copy())
+            self.seen += take
+            rows = rows[take:]
+            if self.seen == self.capacity:
+                self._full, self._chunks = np.concatenate(self._chunks), []
+        if len(rows) == 0:
+            return
+        # Row t (0-based over all rows seen) replaces a random slot with probability cap/(t+1).
+        slots = self._rng.integers(0, self.seen + np.arange(1, len(rows) + 1))
+        chosen = np.flatnonzero(slots < self.capacity)
+        # Of several rows drawing one slot the last wins, as in the sequential algorithm.
+        _, last = np.unique(slots[chosen][::-1], return_index=True)
+        winners = chosen[::-1][last]
+        self._full[slots[winners]] = rows[winners]
+        self.seen += len(rows)
+
+    def sample(self) -> np.ndarray:
+        """The (min(seen, capacity), D) rows held."""
+        if self._full is not None:
+            return self._full
+        return np.concatenate(self._chunks) if self._chunks else np.zeros((0, 128), np.float32)
+
+
+class SiftStore:
+    """Per-image uint8 descriptors kept in memory up to a byte budget and spilled to a
+    temporary directory beyond it (removed on exit); ``items()`` in insertion order."""
+
+    def __init__(self, memory_bytes: int) -> None:
+        self.memory_bytes = memory_bytes
+        self._held = 0
+        self._entries: dict[str, np.ndarray | Path] = {}
+        self._directory: tempfile.TemporaryDirectory[str] | None = None
+
+    def __enter__(self) -> SiftStore:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        if self._directory is not None:
+            self._directory.cleanup()
+
+    def put(self, name: str, descriptors: np.ndarray) -> None:
+        if self._held + descriptors.nbytes <= self.memory_bytes:
+            self._entries[name] = descriptors
+            self._held += descriptors.nbytes
+            return
+        if self._directory is None:
+            self._directory = tempfile.TemporaryDirectory(prefix="rlocs-densevlad-")
+        path = Path(self._directory.name) / f"{len(self._entries)}.npy"
+        np.save(path, descriptors)
+        self._entries[name] = path
+
+    def items(self) -> Iterator[tuple[str, np.ndarray]]:
+        for name, entry in self._entries.items():
+            yield name, (np.load(entry) if isinstance(entry, Path) else entry)

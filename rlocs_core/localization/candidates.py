@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
+import yaml
 
 from rlocs_core.features import Features
 from rlocs_core.interfaces import Matcher, ObservationFilter, PoseSolver
@@ -10,17 +13,47 @@ from rlocs_core.localization.filtering import filter_matches
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Candidate, Correspondences, PoseFit
 from rlocs_core.scene_map import SceneMap
+from rlocs_core.search import SearchIndex, SearchSettings
 
 
-def retrieve(descriptor: np.ndarray, scene_map: SceneMap, k: int) -> list[Candidate]:
+def retrieve(descriptor: np.ndarray, scene_map: SceneMap, k: int,
+             settings: SearchSettings | None = None) -> list[Candidate]:
     """The k map images most similar to the query descriptor, best first.
 
-    Ties are broken by map order (a stable sort), so retrieval is reproducible.
+    The map's search index (``rlocs_core.search``) is built on the first query and reused,
+    with ``settings`` or else the ``retrieval:`` section of the recipe that built the map.
+    Ties are broken by map order, so retrieval is reproducible.
     """
-    similarity = scene_map.global_descriptors @ descriptor
-    order = np.argsort(-similarity, kind="stable")[: min(k, len(similarity))]
-    return [Candidate(scene_map.images[i].name, rank, float(similarity[i]))
-            for rank, i in enumerate(order)]
+    scores, indices = map_index(scene_map, settings).search(descriptor, k)
+    return [Candidate(scene_map.images[i].name, rank, float(score))
+            for rank, (i, score) in enumerate(zip(indices[0], scores[0], strict=True)) if i >= 0]
+
+
+def map_search_settings(scene_map: SceneMap) -> SearchSettings:
+    """The ``retrieval:`` settings of the recipe that built the map (MAP/rlocs/recipe.yaml);
+    the defaults for a map built before the section existed."""
+    snapshot = yaml.safe_load(getattr(scene_map, "recipe_yaml", "") or "") or {}
+    return SearchSettings.model_validate(snapshot.get("retrieval") or {})
+
+
+_INDEXES: list[tuple[np.ndarray, SearchSettings, SearchIndex]] = []
+_INDEXES_LOCK = threading.Lock()
+_INDEXES_KEPT = 4  # maps a process queries in turn (benchmarks) keep theirs
+
+
+def map_index(scene_map: SceneMap, settings: SearchSettings | None = None) -> SearchIndex:
+    """The search index over the map's global descriptors, built once per map and settings
+    (an index copies the vectors, so building one per query would dominate retrieval)."""
+    settings = settings or map_search_settings(scene_map)
+    database = scene_map.global_descriptors
+    with _INDEXES_LOCK:
+        for held, built_with, index in _INDEXES:
+            if held is database and built_with == settings:
+                return index
+        index = SearchIndex(database, settings)
+        _INDEXES.insert(0, (database, settings, index))
+        del _INDEXES[_INDEXES_KEPT:]
+        return index
 
 
 class CandidateMatcher:

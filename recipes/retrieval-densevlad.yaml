@@ -1,0 +1,10 @@
+# Retrieval ablation, DenseVLAD row: the default recipe as it is (dense RootSIFT VLAD with a
+# 64-word codebook fitted on the mapping images). The retrieval-*.yaml recipes differ from
+# default.yaml only in global_descriptor (docs/retrieval.md).
+extends: default.yaml
+name: retrieval-densevlad
+description: Default recipe; retrieval by DenseVLAD (the retrieval ablations' baseline).
+global_descriptor:
+  plugin: densevlad
+  params:
+    clusters: 64
