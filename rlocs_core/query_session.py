@@ -1,18 +1,26 @@
-"""Localize a whole query session and write its results (atomically)."""
+"""Localize a whole query session and write its results (atomically).
+
+Each finished query is journaled beside the output directory (``OUT.journal.jsonl``), so a
+killed run resumes with the queries left; the journal is removed once OUT is complete.
+"""
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import kapture.io.csv as kcsv
+import numpy as np
 
 from rlocs_core import __version__
-from rlocs_core.executor import Executor
+from rlocs_core.executor import Executor, Task
 from rlocs_core.geometry import Pose
+from rlocs_core.journal import Journal, digest
 from rlocs_core.localization import Localizer, QueryResult
+from rlocs_core.mapping.cache import source_digest
 from rlocs_core.outputs import atomic_directory, check_output_directory, write_json, write_text
 from rlocs_core.recipe import Recipe, recipe_snapshot, snapshot_to_yaml
 from rlocs_core.registry import Registry, default_registry
@@ -20,6 +28,7 @@ from rlocs_core.scene_map import load_map
 from rlocs_core.sessions import (
     RecordKey,
     Session,
+    SessionImage,
     read_session,
     trajectories_to_kapture,
 )
@@ -28,13 +37,46 @@ TRAJECTORIES = "trajectories.txt"
 LTVL_RESULTS = "results_ltvl.txt"
 QUERY_RECORDS = "queries.json"
 SUMMARY = "localization.json"
+JOURNAL_SUFFIX = ".journal.jsonl"
+
+
+@dataclass(frozen=True)
+class RecordedQuery:
+    """A query finished by an earlier, interrupted run: its ``queries.json`` record and its
+    pose, exactly as they were computed (the timings too)."""
+
+    record: dict[str, Any]
+    cam_from_world: Pose | None
+
+    @property
+    def name(self) -> str:
+        return self.record["name"]
+
+    @property
+    def localized(self) -> bool:
+        return self.cam_from_world is not None
+
+    @property
+    def failure(self) -> str | None:
+        return self.record["failure"]
+
+    @property
+    def seconds(self) -> dict[str, float]:
+        return self.record["seconds"]
+
+    def to_json(self) -> dict[str, Any]:
+        return self.record
 
 
 @dataclass
 class LocalizationRun:
+    """``results`` in session order: a ``QueryResult`` for each query localized by this
+    call, a ``RecordedQuery`` for each one taken from the journal of an interrupted run."""
+
     session: Session
-    results: list[QueryResult]
+    results: list[QueryResult | RecordedQuery]
     map_load_seconds: float
+    num_resumed: int = 0
 
     @property
     def estimates(self) -> dict[RecordKey, Pose]:
@@ -55,24 +97,110 @@ class LocalizationRun:
                 for s in stages}
 
 
+class QueryLocalization(Task[SessionImage, QueryResult]):
+    """One query image against the map; a Ray worker loads the map and builds its plugins
+    once, from the recipe."""
+
+    def __init__(self, recipe: Recipe, map_dir: Path, registry: Registry,
+                 localizer: Localizer | None = None) -> None:
+        self.recipe = recipe
+        self.map_dir = map_dir
+        self.registry = registry
+        self._localizer = localizer
+
+    def prepare(self) -> None:
+        if getattr(self, "_localizer", None) is None:
+            self._localizer = Localizer(load_map(self.map_dir), self.recipe, self.registry)
+
+    def run(self, image: SessionImage) -> QueryResult:
+        return self._localizer.localize_file(image)
+
+
 def localize_session(
     recipe: Recipe, map_dir: Path, query_dir: Path, out_dir: Path,
     registry: Registry | None = None, show_progress: bool = True,
 ) -> LocalizationRun:
-    """Localize every image of ``query_dir`` against the map; write results to ``out_dir``."""
+    """Localize every image of ``query_dir`` against the map; write results to ``out_dir``.
+
+    Queries journaled by an interrupted run with the same recipe, map and query images are
+    taken from the journal; only the others are localized."""
     registry = registry or default_registry()
     inputs = [Path(map_dir), Path(query_dir)]
-    check_output_directory(out_dir, inputs)  # before the work, not after
+    out_dir = check_output_directory(out_dir, inputs)  # before the work, not after
     session = read_session(Path(query_dir), require_poses=False)
     start = time.perf_counter()
     localizer = Localizer(load_map(Path(map_dir)), recipe, registry)
     map_load_seconds = time.perf_counter() - start
-    executor = Executor(recipe.execution.workers, show_progress)
-    results = list(executor.map(localizer.localize_file, session.images, "queries"))
-    run = LocalizationRun(session, results, map_load_seconds)
-    with atomic_directory(Path(out_dir), inputs) as staging:
+    journal = Journal(journal_path(out_dir), run_digest(recipe, registry, localizer,
+                                                               Path(map_dir)))
+    results = _resumed(journal, session)
+    left = [index for index, result in enumerate(results) if result is None]
+    if len(left) < len(results) and show_progress:
+        print(f"rlocs: resuming from {journal.path}: {len(results) - len(left)} of "
+              f"{len(results)} queries done, {len(left)} left", file=sys.stderr)
+    task = QueryLocalization(recipe, Path(map_dir).resolve(), registry, localizer)
+    executor = Executor.from_settings(recipe.execution, show_progress)
+    for position, result in executor.map_unordered(
+            task, [session.images[i] for i in left], "queries", done=len(results) - len(left)):
+        image = session.images[left[position]]
+        journal.append(image.name, _journal_payload(image, result))
+        results[left[position]] = result
+    run = LocalizationRun(session, results, map_load_seconds, len(results) - len(left))
+    with atomic_directory(out_dir, inputs) as staging:
         write_results(run, staging, recipe_snapshot(recipe, registry), Path(map_dir))
+    journal.remove()
     return run
+
+
+def journal_path(out_dir: Path) -> Path:
+    """Where the queries finished for ``out_dir`` are journaled until it is complete."""
+    return out_dir.parent / f"{out_dir.name}{JOURNAL_SUFFIX}"
+
+
+def run_digest(recipe: Recipe, registry: Registry, localizer: Localizer, map_dir: Path) -> str:
+    """What the results depend on: the recipe and plugin versions (not ``execution``: the
+    backend changes no result), each plugin's source, and every file of the map."""
+    snapshot = recipe_snapshot(recipe, registry)
+    snapshot.pop("execution", None)
+    components = localizer.components
+    plugins = [components.local_feature, components.matcher, components.global_descriptor,
+               components.pose_solver, components.segmenter, *components.observation_filters]
+    sources = sorted(str(source_digest(type(p))) for p in plugins if p is not None)
+    files = sorted((str(path.relative_to(map_dir)), path.stat().st_size, path.stat().st_mtime_ns)
+                   for path in Path(map_dir).rglob("*") if path.is_file())
+    return digest({"recipe": snapshot, "sources": sources, "map": files})
+
+
+def _query_digest(image: SessionImage) -> str:
+    """The query image file (path, size, modification time) and its camera."""
+    stat = image.path.stat()
+    return digest([image.name, str(image.path.resolve()), stat.st_size, stat.st_mtime_ns,
+                   image.camera.model, image.camera.width, image.camera.height,
+                   list(image.camera.params)])
+
+
+def _journal_payload(image: SessionImage, result: QueryResult) -> dict[str, Any]:
+    pose = result.cam_from_world
+    return {"query": _query_digest(image), "record": result.to_json(),
+            "pose": None if pose is None else {"rotation": pose.rotation.tolist(),
+                                               "translation": pose.translation.tolist()}}
+
+
+def _resumed(journal: Journal, session: Session) -> list[RecordedQuery | None]:
+    """The journaled result of each query of ``session`` (None where there is none, or where
+    the query image changed since)."""
+    entries = journal.load()
+    results: list[RecordedQuery | None] = []
+    for image in session.images:
+        entry = entries.get(image.name)
+        if entry is None or entry["query"] != _query_digest(image):
+            results.append(None)
+            continue
+        pose = entry["pose"]
+        results.append(RecordedQuery(entry["record"], None if pose is None else Pose(
+            np.array(pose["rotation"], dtype=np.float64),
+            np.array(pose["translation"], dtype=np.float64))))
+    return results
 
 
 def write_results(run: LocalizationRun, out: Path, snapshot: dict[str, Any], map_dir: Path):

@@ -1,0 +1,111 @@
+"""The Ray backend of ``Executor``: ``workers`` actors, each building a task's plugins once.
+
+Ray is an optional extra (``pip install 'rlocs[ray]'``) and is imported only here, when a
+recipe sets ``execution.backend: ray``. Every worker reads the same paths as this process
+(map, images, feature cache): on a cluster they must be on a shared file system
+(docs/scale-out.md).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Iterator
+from types import ModuleType
+from typing import Any, TypeVar
+
+from rlocs_core.errors import RecipeError
+from rlocs_core.executor import Task
+
+Item = TypeVar("Item")
+Result = TypeVar("Result")
+
+# Items in flight per actor: one running, one waiting, so an actor never idles on a round trip.
+IN_FLIGHT_PER_ACTOR = 2
+
+
+def import_ray() -> ModuleType:
+    """The ``ray`` module, or a ``RecipeError`` saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise RecipeError(
+            "execution.backend: ray needs Ray, which is not installed; install the extra "
+            "(pip install 'rlocs[ray]') or set execution.backend: threads"
+        ) from None
+    return ray
+
+
+def connect(address: str | None, workers: int) -> ModuleType:
+    """Ray, connected: to the cluster at ``address`` (``auto``, ``ray://HOST:10001``), or to a
+    local cluster of ``workers`` CPUs started here. A connection made earlier in this process
+    is reused. Ray's own settings apply, e.g. ``RAY_AUTH_MODE`` (token authentication)."""
+    ray = import_ray()
+    if ray.is_initialized():
+        return ray
+    options: dict[str, Any] = {"include_dashboard": False, "logging_level": "warning"}
+    try:
+        if address is None:
+            ray.init(num_cpus=workers, **options)
+        else:
+            ray.init(address=address, **options)
+    except (ConnectionError, ValueError, RuntimeError) as error:
+        where = "a local Ray cluster" if address is None else f"execution.address {address!r}"
+        raise RecipeError(f"cannot start or join {where}: {error}; check the address "
+                          "(`auto` for the cluster of `ray start` on this node)") from None
+    return ray
+
+
+class _TaskWorker:
+    """A Ray actor holding one task: its plugins are built when it arrives, once."""
+
+    def __init__(self, task: Task) -> None:
+        self.task = task
+        task.prepare()
+
+    def run(self, item: Any) -> Any:
+        # Ray hands numpy arrays over read-only, straight from its shared object store; a
+        # copy gives the plugins the writable arrays they get in-process (torch.from_numpy
+        # on a read-only array warns, and a write through it would corrupt the store).
+        return self.task.run(copy.deepcopy(item))
+
+
+def ray_map(task: Task[Item, Result], items: list[Item], workers: int,
+            address: str | None) -> Iterator[tuple[int, Result]]:
+    """(index, result) of every item as it finishes, on ``workers`` actors of one CPU each."""
+    ray = connect(address, workers)
+    actor_class = ray.remote(num_cpus=1)(_TaskWorker)
+    shipped = ray.put(task)  # pickled once, not once per actor
+    actors = [actor_class.remote(shipped) for _ in range(min(workers, len(items)))]
+    queue = iter(enumerate(items))
+    pending: dict[Any, tuple[int, Any]] = {}
+
+    def submit(actor: Any) -> None:
+        following = next(queue, None)
+        if following is not None:
+            pending[actor.run.remote(following[1])] = (following[0], actor)
+
+    try:
+        for _ in range(IN_FLIGHT_PER_ACTOR):
+            for actor in actors:
+                submit(actor)
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            index, actor = pending.pop(ready[0])
+            result = _result(ray, ready[0])
+            submit(actor)
+            yield index, result
+    finally:
+        for actor in actors:
+            ray.kill(actor)
+
+
+def _result(ray: ModuleType, reference: Any) -> Any:
+    """The value of ``reference``; an error raised in a worker is raised here as itself, so
+    an ``InputError`` about a query image still reads as one (and the CLI exits 2)."""
+    try:
+        return ray.get(reference)
+    except (ray.exceptions.RayTaskError, ray.exceptions.RayActorError) as error:
+        cause = getattr(error, "cause", None)
+        if isinstance(cause, BaseException):
+            raise cause from None
+        raise

@@ -1,0 +1,65 @@
+"""The recipes shipped with rlocs: found by name from any directory, listed by
+`rlocs recipe list`.
+
+Their one source is the repository's ``recipes/``. The package reaches it as
+``rlocs_core/recipes``: in the checkout a symbolic link to ``../recipes`` (so an editable
+install reads recipes/ itself), in a wheel a copy that the build makes through the link
+(``package-data`` in pyproject.toml). See docs/architecture.md.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+SHIPPED_RECIPES_DIR = Path(__file__).resolve().parent / "recipes"
+DEFAULT_RECIPE = SHIPPED_RECIPES_DIR / "default.yaml"
+
+
+def shipped_recipes() -> list[Path]:
+    """Every shipped recipe file, by name."""
+    return sorted(SHIPPED_RECIPES_DIR.glob("*.yaml"), key=lambda path: path.stem)
+
+
+def shipped_recipe(name: str) -> Path | None:
+    """The shipped recipe called ``name`` (with or without ``.yaml``), or None."""
+    if Path(name).name != name:  # a path, not a name
+        return None
+    path = SHIPPED_RECIPES_DIR / f"{name.removesuffix('.yaml')}.yaml"
+    return path if path.is_file() else None
+
+
+def resolve_recipe_path(path: Path) -> Path:
+    """A recipe file, or the name of a shipped one (``default``)."""
+    if path.is_file():
+        return path
+    return shipped_recipe(str(path)) or path  # load_recipe reports the missing file
+
+
+def describe(path: Path) -> str:
+    """A recipe's one-line description: its ``description:``, else the first line of the
+    comment at its top."""
+    text = path.read_text()
+    try:
+        data: Any = yaml.safe_load(text)
+    except yaml.YAMLError:
+        data = None
+    if isinstance(data, dict) and isinstance(data.get("description"), str):
+        return data["description"].strip()
+    for line in text.splitlines():
+        if not line.startswith("#"):
+            break
+        if line.strip("# "):
+            return line.strip("# ")
+    return ""
+
+
+def command_recipe_list(args: Any) -> None:
+    """`rlocs recipe list`: name and description of each shipped recipe."""
+    recipes = shipped_recipes()
+    width = max((len(path.stem) for path in recipes), default=0)
+    print(f"recipes shipped in {SHIPPED_RECIPES_DIR} (give a name, e.g. --recipe default):")
+    for path in recipes:
+        print(f"  {path.stem.ljust(width)}  {describe(path)}")

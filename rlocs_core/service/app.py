@@ -1,0 +1,133 @@
+"""The FastAPI application: ``POST /v1/localize``, ``GET /v1/health``, ``GET /v1/map``,
+``/openapi.json`` and the page at ``/``."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from functools import partial
+from typing import Annotated, Any
+
+from fastapi import Depends, FastAPI, File, Form, UploadFile
+from fastapi.security import HTTPBearer
+
+from rlocs_core import __version__
+from rlocs_core.errors import RlocsError
+from rlocs_core.geometry import Camera
+from rlocs_core.localization import Localizer
+from rlocs_core.service.camera_fields import parse_camera
+from rlocs_core.service.errors import RequestError, install_error_handlers
+from rlocs_core.service.guard import LOCALIZE_PATH, RequestGuard
+from rlocs_core.service.loading import Service, load_service
+from rlocs_core.service.page import mount_page
+from rlocs_core.service.schemas import (
+    ErrorBody,
+    HealthResponse,
+    LocalizeResponse,
+    MapResponse,
+)
+from rlocs_core.service.upload import ImageHeader, check_size, decode, read_header, read_upload
+
+__all__ = ["create_app", "load_service"]
+log = logging.getLogger("rlocs.service")
+MAX_NAME_LENGTH = 256
+# Documents the header in the OpenAPI schema; the check itself is in guard.RequestGuard,
+# which runs before the body is read.
+_bearer = HTTPBearer(auto_error=False, description="needed only when the server runs with "
+                     "--token-file: `Authorization: Bearer <token>`")
+
+
+def _errors(*statuses: int) -> dict[int | str, dict]:
+    return {status: {"model": ErrorBody} for status in statuses}
+
+
+def create_app(service: Service) -> FastAPI:
+    """The application serving ``service``; the pool stops when the app shuts down."""
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        yield
+        service.pool.close()
+
+    # No /docs or /redoc: their pages load scripts from a CDN.
+    app = FastAPI(title="rlocs", version=__version__, lifespan=lifespan, docs_url=None,
+                  redoc_url=None, description="Visual re-localization against one map: "
+                  "upload a photo with its camera, get its pose. See docs/service.md.")
+    install_error_handlers(app)
+    app.add_middleware(RequestGuard, settings=service.settings, pool=service.pool)
+    _add_info_routes(app, service)
+    _add_localize_route(app, service)
+    mount_page(app)
+    return app
+
+
+def _add_info_routes(app: FastAPI, service: Service) -> None:
+    @app.get("/v1/health", response_model=HealthResponse)
+    async def health() -> HealthResponse:  # async: answered at once, even when busy
+        """Whether the service is up, and how busy."""
+        return HealthResponse(status="ok", uptime_s=time.monotonic() - service.started,
+                              **service.pool.stats())
+
+    @app.get("/v1/map", response_model=MapResponse, dependencies=[Depends(_bearer)],
+             responses=_errors(401))
+    async def map_info() -> MapResponse:
+        """The map's images and points, the recipe and the plugin versions."""
+        return service.map_info
+
+
+def _add_localize_route(app: FastAPI, service: Service) -> None:
+    @app.post(LOCALIZE_PATH, response_model=LocalizeResponse, dependencies=[Depends(_bearer)],
+              responses=_errors(400, 401, 408, 413, 415, 422, 500, 503))
+    async def localize(
+        image: Annotated[UploadFile, File(description="the photo, JPEG or PNG")],
+        model: Annotated[str, Form(description="camera model: SIMPLE_PINHOLE, PINHOLE, "
+                                   "SIMPLE_RADIAL, RADIAL or OPENCV")],
+        width: Annotated[int, Form(description="image width in pixels")],
+        height: Annotated[int, Form(description="image height in pixels")],
+        params: Annotated[str, Form(description="the model's parameters in COLMAP order, "
+                                    "as a JSON list or comma-separated, e.g. "
+                                    "[fx, fy, cx, cy] for PINHOLE")],
+        name: Annotated[str, Form(max_length=MAX_NAME_LENGTH,
+                                  description="a name for the query, echoed")] = "query",
+    ) -> LocalizeResponse:
+        """Localize one photo taken with the given camera against the map."""
+        camera = parse_camera(model, width, height, params)
+        data = await read_upload(image, service.settings.max_image_bytes)
+        header = read_header(data, service.settings.max_image_pixels)
+        job = partial(localize_upload, data=data, header=header, camera=camera, name=name,
+                      submitted=time.perf_counter())
+        return LocalizeResponse.model_validate(await _run(service, job))
+
+
+async def _run(service: Service, job) -> dict[str, Any]:
+    """The job's answer from a worker; its failures as JSON errors, never a crash."""
+    try:
+        return await asyncio.wrap_future(service.pool.submit(job))
+    except RequestError:
+        raise
+    except RlocsError as error:  # e.g. a plugin that refuses this input
+        raise RequestError(422, "invalid_input", None, str(error)) from None
+    except Exception:
+        log.exception("localizing an upload failed")
+        raise RequestError(500, "internal", None, "localization failed inside the server; "
+                           "its log has the traceback") from None
+
+
+def localize_upload(localizer: Localizer, data: bytes, header: ImageHeader,
+                    camera: Camera, name: str, submitted: float) -> dict[str, Any]:
+    """Decode and localize on a worker: the ``queries.json`` record plus the map points of
+    the inliers. ``seconds`` as ``Localizer.localize_file`` reports them (``read`` is the
+    decoding here), plus the wait for the worker (``queue``)."""
+    start = time.perf_counter()
+    pixels = decode(data, header)
+    check_size(pixels, camera)
+    read_seconds = time.perf_counter() - start
+    result = localizer.localize(name, pixels, camera)
+    result.seconds = {"queue": start - submitted, "read": read_seconds, **result.seconds,
+                      "total": time.perf_counter() - start}
+    points = (None if result.inliers is None
+              else localizer.map.points3d[result.inliers.point_ids].tolist())
+    return {**result.to_json(), "inlier_points3d": points}

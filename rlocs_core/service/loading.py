@@ -1,0 +1,57 @@
+"""Start-up: the map and the recipe's models, loaded once, behind the worker pool."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rlocs_core.geometry import CAMERA_MODEL_NUM_PARAMS
+from rlocs_core.localization import Localizer
+from rlocs_core.recipe import SNAPSHOT_VERSIONS_KEY, Recipe, recipe_snapshot
+from rlocs_core.registry import Registry, default_registry
+from rlocs_core.scene_map import SceneMap, load_map
+from rlocs_core.service.pool import LocalizerPool
+from rlocs_core.service.schemas import MapImageRecord, MapResponse
+from rlocs_core.service.settings import ServiceSettings
+
+
+@dataclass
+class Service:
+    """What the routes share: settings, the pool and the description of the map."""
+
+    settings: ServiceSettings
+    pool: LocalizerPool[Localizer]
+    map_info: MapResponse
+    started: float = field(default_factory=time.monotonic)
+
+
+def load_service(map_dir: Path, recipe: Recipe, settings: ServiceSettings,
+                 registry: Registry | None = None,
+                 localizer_class: type[Localizer] = Localizer) -> Service:
+    """Load the map, build one localizer per worker and start them; errors in the map or
+    the recipe are raised here, before anything is served."""
+    registry = registry or default_registry()
+    scene_map = load_map(Path(map_dir))
+    pool = LocalizerPool(lambda: localizer_class(scene_map, recipe, registry),
+                         settings.workers, settings.queue_limit)
+    return Service(settings, pool, describe_map(Path(map_dir), scene_map,
+                                                recipe_snapshot(recipe, registry)))
+
+
+def describe_map(map_dir: Path, scene_map: SceneMap, snapshot: dict[str, Any]) -> MapResponse:
+    """``GET /v1/map``: the map's images and points, the recipe and the plugin versions."""
+    recipe = {key: value for key, value in snapshot.items() if key != SNAPSHOT_VERSIONS_KEY}
+    return MapResponse(
+        map=map_dir.resolve().name,
+        num_images=len(scene_map.images),
+        num_points=len(scene_map.points3d),
+        images=[MapImageRecord(name=image.name, center=image.cam_from_world.center.tolist())
+                for image in scene_map.images],
+        local_feature=scene_map.local_feature_type,
+        global_descriptor=scene_map.global_descriptor_type,
+        recipe=recipe,
+        versions=snapshot[SNAPSHOT_VERSIONS_KEY],
+        camera_models=dict(CAMERA_MODEL_NUM_PARAMS),
+    )

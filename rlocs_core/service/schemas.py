@@ -1,0 +1,149 @@
+"""Response models, so that ``/openapi.json`` documents every answer.
+
+``LocalizeResponse`` is a ``queries.json`` record (``QueryResult.to_json``) field for field,
+plus ``inlier_points3d`` (the map points its ``inliers`` see); ``tests/test_service_api.py``
+checks that the two stay equal.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Quaternion = Annotated[list[float], Field(min_length=4, max_length=4)]
+
+
+class PoseFields(BaseModel):
+    """A ``cam_from_world`` pose (x_cam = R x_world + t), or nulls where there is none."""
+
+    qvec_wxyz: Quaternion | None = Field(
+        description="world-to-camera rotation as a unit quaternion (w, x, y, z), w >= 0")
+    tvec: Vector3 | None = Field(description="world-to-camera translation, metres")
+    center: Vector3 | None = Field(description="camera centre in world coordinates, metres")
+
+
+class CandidateRecord(PoseFields):
+    """One retrieved map image and the pose FM-PnP found with it alone."""
+
+    name: str
+    rank: int
+    similarity: float = Field(description="global descriptor similarity with the query")
+    num_matches: int = Field(description="2D-3D matches through this image's tracks")
+    num_semantic_rejected: int
+    num_correspondences: int
+    num_inliers: int
+    verified: bool = Field(description="enough inliers to take part in clustering")
+    cluster: int = Field(description="DBSCAN cluster id, -1 for none")
+
+
+class UncertaintyRecord(BaseModel):
+    """Median spread of sub-poses around a pose (Module IV's convergence measure)."""
+
+    position_m: float | None
+    rotation_deg: float | None
+    score: float | None
+    num_subposes: int
+
+
+class IterationRecord(BaseModel):
+    """One pass of Module IV's refinement."""
+
+    index: int
+    num_points_selected: int
+    num_matches: int
+    num_after_filters: int
+    num_inliers: int
+    uncertainty: UncertaintyRecord | None
+    accepted: bool
+    seconds: float
+
+
+class InliersRecord(BaseModel):
+    pixels: list[Annotated[list[float], Field(min_length=2, max_length=2)]] = Field(
+        description="pixel positions (x, y) in the uploaded image, COLMAP convention (centre "
+        "of the top-left pixel at 0.5, 0.5)")
+    point_ids: list[int] = Field(description="the map point each one sees, same order")
+
+
+class LocalizeResponse(PoseFields):
+    """The answer for one uploaded photo: a ``queries.json`` record, plus the inliers' points.
+
+    Fields a later rlocs adds to the record are passed through (``extra="allow"``).
+    """
+
+    model_config = ConfigDict(extra="allow")
+
+    name: str = Field(description="the `name` form field")
+    localized: bool
+    failure: str | None = Field(description="why not localized: no_features, no_matches, "
+                                "no_candidate_pose, all_candidates_noise, no_pose, "
+                                "too_few_inliers; null when localized")
+    retrieved: list[str] = Field(description="map images retrieved, best first")
+    reranked: list[str] = Field(description="the retrieved images after spatial re-ranking")
+    matches_per_candidate: dict[str, int]
+    candidates: list[CandidateRecord]
+    winning_cluster: int | None
+    num_correspondences: int
+    num_inliers: int = Field(description="inliers of the returned pose")
+    coarse: PoseFields = Field(description="the pose before refinement")
+    refinement: list[IterationRecord]
+    coarse_uncertainty: UncertaintyRecord | None
+    uncertainty: UncertaintyRecord | None
+    seconds: dict[str, float] = Field(
+        description="per stage: read (decoding the upload), extraction, retrieval, matching, "
+        "pose, refinement, total; queue: waiting for a worker (not part of total)")
+    inliers: InliersRecord | None = Field(
+        description="the returned pose's inliers; null when not localized")
+    inlier_points3d: list[Vector3] | None = Field(
+        None, description="the map points (world coordinates, metres) seen by the inliers, "
+        "in the same order; null when not localized")
+
+
+class MapImageRecord(BaseModel):
+    name: str
+    center: Vector3 = Field(description="camera centre in world coordinates, metres")
+
+
+class PluginRecord(BaseModel):
+    package: str
+    version: str
+
+
+class MapResponse(BaseModel):
+    """The map being served and the recipe it is queried with."""
+
+    map: str = Field(description="the map directory's name")
+    num_images: int
+    num_points: int
+    images: list[MapImageRecord]
+    local_feature: str
+    global_descriptor: str
+    recipe: dict = Field(description="the resolved recipe used for localization")
+    versions: dict[str, PluginRecord | str] = Field(
+        description="rlocs's version and each plugin's package and version")
+    camera_models: dict[str, int] = Field(
+        description="accepted `model` values and how many `params` each takes")
+
+
+class HealthResponse(BaseModel):
+    status: str = Field(description="'ok' once the map and models are loaded")
+    workers: int
+    busy: int = Field(description="requests being localized now")
+    admitted: int = Field(description="localize requests in the service (reading, waiting, "
+                          "running)")
+    capacity: int = Field(description="workers + queue limit: more concurrent requests get 503")
+    uptime_s: float
+
+
+class ErrorBody(BaseModel):
+    """Every 4xx/5xx answer."""
+
+    status: int
+    error: str = Field(description="short code: missing_field, invalid_field, not_an_image, "
+                       "damaged_image, too_large, unauthorized, busy, timeout, bad_request, "
+                       "not_found, internal")
+    field: str | None = Field(description="the form field at fault (image, model, width, "
+                              "height, params, name), or null")
+    message: str = Field(description="what is wrong and how to fix it")

@@ -1,0 +1,294 @@
+"""The HTTP service on the small synthetic map, served by a real uvicorn on a free port:
+a good upload gets the offline localizer's answer (and the ground truth), every bad one a
+4xx naming its field, and /v1/map, /v1/health and /openapi.json describe what they should."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import cv2
+import httpx
+import numpy as np
+import pytest
+
+from rlocs_core.geometry import Pose, position_error, rotation_error_deg
+from rlocs_core.localization import Candidate, Inliers, Localizer, QueryResult
+from rlocs_core.localization.records import Iteration, Uncertainty
+from rlocs_core.recipe import load_recipe
+from rlocs_core.scene_map import RECIPE_SNAPSHOT, load_map
+from rlocs_core.service import ServiceSettings, load_service
+from rlocs_core.service.schemas import (
+    CandidateRecord,
+    InliersRecord,
+    IterationRecord,
+    LocalizeResponse,
+    UncertaintyRecord,
+)
+from rlocs_core.service.server import BackgroundServer
+from rlocs_core.sessions import SessionImage, read_session, read_trajectories
+
+MAX_IMAGE_BYTES = 1 << 20  # the synthetic PNGs are ~150 kB
+SERVICE_EXTRAS = {"inlier_points3d"}
+
+
+def day_queries(scene: Path) -> tuple[list[SessionImage], dict]:
+    """The day query images and their true poses, by record key."""
+    session = read_session(scene / "query_day", require_poses=False)
+    return session.images, read_trajectories(scene / "ground_truth" / "query_day" /
+                                             "trajectories.txt")
+
+
+def camera_fields(image: SessionImage) -> dict[str, str]:
+    camera = image.camera
+    return {"model": camera.model, "width": str(camera.width), "height": str(camera.height),
+            "params": ", ".join(repr(v) for v in camera.params), "name": image.name}
+
+
+def upload(image: SessionImage, data: bytes | None = None, **fields: str) -> dict[str, Any]:
+    """httpx keyword arguments posting ``image`` (or other bytes) with its camera fields."""
+    content = image.path.read_bytes() if data is None else data
+    return {"files": {"image": (image.name, content, "application/octet-stream")},
+            "data": {**camera_fields(image), **fields}}
+
+
+def start_service(map_dir: Path, localizer_class: type[Localizer] = Localizer,
+                  **settings: Any) -> BackgroundServer:
+    """The map served with its own recipe on a free port."""
+    recipe = load_recipe(map_dir / RECIPE_SNAPSHOT)
+    return BackgroundServer(load_service(map_dir, recipe, ServiceSettings(port=0, **settings),
+                                         localizer_class=localizer_class))
+
+
+@pytest.fixture(scope="module")
+def client(small_map) -> Iterator[httpx.Client]:
+    with start_service(small_map, workers=1, queue_limit=4,
+                       max_image_bytes=MAX_IMAGE_BYTES) as url, httpx.Client(
+            base_url=url, timeout=120) as http:
+        yield http
+
+
+@pytest.fixture(scope="module")
+def answer(client, small_scene) -> tuple[SessionImage, dict[str, Any]]:
+    """The first day query, localized once by the service for the tests below."""
+    image = day_queries(small_scene)[0][0]
+    response = client.post("/v1/localize", **upload(image))
+    assert response.status_code == 200, response.text
+    return image, response.json()
+
+
+def test_a_day_query_gets_the_offline_answer_and_the_true_pose(answer, small_map,
+                                                               small_scene):
+    image, record = answer
+    truth = day_queries(small_scene)[1][image.key]
+    pose = Pose.from_quaternion(np.array(record["qvec_wxyz"]), np.array(record["tvec"]))
+    assert record["localized"] and record["failure"] is None
+    assert position_error(pose, truth) < 0.05
+    assert rotation_error_deg(pose, truth) < 0.5
+    np.testing.assert_allclose(record["center"], pose.center, atol=1e-9)
+    # `rlocs localize` on the same file: the same record, bar the service's timings.
+    offline = Localizer(load_map(small_map), load_recipe(small_map / RECIPE_SNAPSHOT)
+                        ).localize_file(image).to_json()
+    assert set(record) == set(offline) | SERVICE_EXTRAS
+    for key in set(offline) - {"seconds"}:
+        assert _timeless(record[key]) == _timeless(offline[key]), key
+    assert set(record["seconds"]) == {"queue"} | set(offline["seconds"])
+
+
+def _timeless(value: Any) -> Any:
+    """A record without its ``seconds`` entries, which differ between any two runs."""
+    if isinstance(value, dict):
+        return {k: _timeless(v) for k, v in value.items() if k != "seconds"}
+    if isinstance(value, list):
+        return [_timeless(v) for v in value]
+    return value
+
+
+def test_the_inliers_reproject_under_the_returned_pose(answer, small_map):
+    _, record = answer
+    keypoints = np.array(record["inliers"]["pixels"])
+    points = np.array(record["inlier_points3d"])
+    assert len(keypoints) == len(points) == record["num_inliers"] >= 12
+    scene_map = load_map(small_map)
+    assert all((scene_map.points3d == point).all(axis=1).any() for point in points)
+    pose = Pose.from_quaternion(np.array(record["qvec_wxyz"]), np.array(record["tvec"]))
+    image = scene_map.images[0]  # every synthetic camera is the same
+    errors = np.linalg.norm(image.camera.project(pose.transform(points)) - keypoints, axis=1)
+    # RANSAC's inlier threshold applies before the final refinement, which can push a
+    # marginal inlier past it; a keypoint paired with the wrong point would be far off.
+    max_error = load_recipe(small_map / RECIPE_SNAPSHOT).pose_solver.params["max_error_px"]
+    assert np.median(errors) < 1.5
+    assert np.percentile(errors, 90) <= max_error
+
+
+def test_the_response_model_is_the_queries_json_record():
+    """The pydantic models list exactly the record's keys, so the schema documents it."""
+    uncertainty = Uncertainty(0.1, 1.0, 2.0, 8)
+    pairs = [
+        (LocalizeResponse, QueryResult("q", None).to_json(), SERVICE_EXTRAS),
+        (CandidateRecord, Candidate("m", 0, 0.5).to_json(), set()),
+        (IterationRecord, Iteration(1, 2, 3, 4, 5, uncertainty, True, 0.1).to_json(), set()),
+        (UncertaintyRecord, uncertainty.to_json(), set()),
+        (InliersRecord, Inliers(np.zeros((1, 2)), np.zeros(1, int)).to_json(), set()),
+    ]
+    for model, record, extras in pairs:
+        assert set(model.model_fields) == set(record) | extras, model.__name__
+
+
+def _cut_jpeg(image: SessionImage) -> bytes:
+    jpeg = cv2.imencode(".jpg", cv2.imread(str(image.path)))[1].tobytes()
+    return jpeg[: len(jpeg) // 2]
+
+
+def _png_header_claiming(width: int, height: int) -> bytes:
+    return (b"\x89PNG\r\n\x1a\n" + (13).to_bytes(4, "big") + b"IHDR" +
+            width.to_bytes(4, "big") + height.to_bytes(4, "big") + b"\x08\x02\x00\x00\x00" +
+            b"\x00" * 64)
+
+
+def _without(field: str) -> Callable[[SessionImage], dict[str, Any]]:
+    def make(image: SessionImage) -> dict[str, Any]:
+        request = upload(image)
+        if field == "image":
+            request.pop("files")
+        else:
+            request["data"].pop(field)
+        return request
+    return make
+
+
+def _streamed_oversize(image: SessionImage) -> dict[str, Any]:
+    """A well-formed multipart upload with no Content-Length, larger than the limit."""
+    boundary = b"rlocsboundary"
+    head = (b"--" + boundary + b'\r\nContent-Disposition: form-data; name="image"; '
+            b'filename="big.png"\r\nContent-Type: image/png\r\n\r\n')
+
+    def body() -> Iterator[bytes]:
+        yield head + b"\x89PNG\r\n\x1a\n"
+        for _ in range(2 * MAX_IMAGE_BYTES // (64 << 10)):
+            yield b"\x00" * (64 << 10)
+
+    return {"content": body(),
+            "headers": {"content-type": f"multipart/form-data; boundary={boundary.decode()}"}}
+
+
+# (case, request from a query image, status, field, error code, words in the message)
+BAD_REQUESTS = [
+    ("not_an_image", lambda i: upload(i, b"GIF89a" + b"\x00" * 100), 415, "image",
+     "not_an_image", "not a JPEG or PNG"),
+    ("text_file", lambda i: upload(i, b"hello, world\n"), 415, "image", "not_an_image", "PNG"),
+    ("truncated_jpeg", lambda i: upload(i, _cut_jpeg(i)), 422, "image", "damaged_image",
+     "truncated"),
+    ("jpeg_without_frame", lambda i: upload(i, b"\xff\xd8\xff\xda\x00\x04" + b"\x00" * 99),
+     422, "image", "damaged_image", "frame header"),
+    ("empty_file", lambda i: upload(i, b""), 422, "image", "missing_field", "empty"),
+    ("missing_image", _without("image"), 422, "image", "missing_field", "required"),
+    ("over_the_byte_limit", lambda i: upload(i, b"\x89PNG" + b"\x00" * 2 * MAX_IMAGE_BYTES),
+     413, "image", "too_large", "limit"),
+    ("over_the_limit_streamed", _streamed_oversize, 413, "image", "too_large", "limit"),
+    ("over_the_pixel_limit", lambda i: upload(i, _png_header_claiming(20_000, 20_000)), 413,
+     "image", "too_large", "20000x20000"),
+    ("nan_intrinsic", lambda i: upload(i, params="256, nan, 160, 120"), 422, "params",
+     "invalid_field", "finite"),
+    ("json_nan_intrinsic", lambda i: upload(i, params="[256, NaN, 160, 120]"), 422, "params",
+     "invalid_field", "finite"),
+    ("infinite_intrinsic", lambda i: upload(i, params="[256, 256, 1e999, 120]"), 422, "params",
+     "invalid_field", "finite"),
+    ("missing_params", _without("params"), 422, "params", "missing_field", "required"),
+    ("too_few_params", lambda i: upload(i, params="256,256,160"), 422, "params",
+     "invalid_field", "takes 4"),
+    ("params_not_numbers", lambda i: upload(i, params="fx,fy,cx,cy"), 422, "params",
+     "invalid_field", "not a list of numbers"),
+    ("zero_focal_length", lambda i: upload(i, params="0,256,160,120"), 422, "params",
+     "invalid_field", "focal"),
+    ("unknown_model", lambda i: upload(i, model="FISHEYE"), 422, "model", "invalid_field",
+     "SIMPLE_PINHOLE"),
+    ("missing_model", _without("model"), 422, "model", "missing_field", "required"),
+    ("width_not_a_number", lambda i: upload(i, width="wide"), 422, "width", "invalid_field",
+     "integer"),
+    ("negative_height", lambda i: upload(i, height="-240"), 422, "height", "invalid_field",
+     "-240"),
+    ("width_not_the_image_width", lambda i: upload(i, width="640"), 422, "width",
+     "invalid_field", "320x240"),
+    ("height_not_the_image_height", lambda i: upload(i, height="480"), 422, "height",
+     "invalid_field", "320x480"),
+    ("name_too_long", lambda i: upload(i, name="n" * 300), 422, "name", "invalid_field",
+     "256"),
+    ("not_multipart", lambda i: {"content": b'{"model": "PINHOLE"}',
+                                 "headers": {"content-type": "application/json"}},
+     422, "image", "missing_field", "required"),
+    ("broken_multipart", lambda i: {"content": b"no parts here",
+                                    "headers": {"content-type": "multipart/form-data; "
+                                                "boundary=xyz"}},
+     400, "body", "bad_request", ""),
+]
+
+
+@pytest.mark.parametrize(("make", "status", "field", "code", "words"),
+                         [case[1:] for case in BAD_REQUESTS], ids=[c[0] for c in BAD_REQUESTS])
+def test_bad_input_is_a_4xx_naming_the_field(client, small_scene, make, status, field, code,
+                                             words):
+    response = client.post("/v1/localize", **make(day_queries(small_scene)[0][0]))
+    assert response.status_code == status, response.text
+    body = response.json()
+    assert (body["status"], body["field"], body["error"]) == (status, field, code)
+    assert words in body["message"]
+
+
+def test_bad_input_leaves_the_service_whole(client, small_scene):
+    """After every bad request: still up, and every admission place given back."""
+    image = day_queries(small_scene)[0][0]
+    for _, make, status, *_ in BAD_REQUESTS:
+        assert client.post("/v1/localize", **make(image)).status_code == status
+    health = client.get("/v1/health").json()
+    assert health["status"] == "ok"
+    assert (health["admitted"], health["busy"]) == (0, 0)
+
+
+def test_map_describes_images_points_recipe_and_versions(client, small_map):
+    info = client.get("/v1/map").json()
+    scene_map = load_map(small_map)
+    assert info["num_images"] == len(scene_map.images) == 8
+    assert [i["name"] for i in info["images"]] == [i.name for i in scene_map.images]
+    np.testing.assert_allclose(info["images"][0]["center"],
+                               scene_map.images[0].cam_from_world.center)
+    assert info["num_points"] == len(scene_map.points3d)
+    assert (info["local_feature"], info["global_descriptor"]) == ("sift", "densevlad")
+    assert info["recipe"]["name"] == "default"
+    assert info["recipe"]["localization"]["retrieval_top_k"] == 3
+    assert info["versions"]["local_feature"]["package"] == "rlocs"
+    assert "rlocs" in info["versions"]
+    assert info["camera_models"]["PINHOLE"] == 4
+
+
+def test_health_reports_the_pool(client):
+    health = client.get("/v1/health").json()
+    assert health["status"] == "ok"
+    assert (health["workers"], health["capacity"]) == (1, 5)
+
+
+def test_openapi_documents_the_request_and_every_answer(client):
+    schema = client.get("/openapi.json").json()
+    schemas = schema["components"]["schemas"]
+    assert {"LocalizeResponse", "CandidateRecord", "ErrorBody", "MapResponse",
+            "HealthResponse"} <= set(schemas)
+    assert {"qvec_wxyz", "tvec", "center", "localized", "num_inliers", "retrieved", "seconds",
+            "inliers", "inlier_points3d"} <= set(schemas["LocalizeResponse"]["properties"])
+    operation = schema["paths"]["/v1/localize"]["post"]
+    body_ref = operation["requestBody"]["content"]["multipart/form-data"]["schema"]["$ref"]
+    form = schemas[body_ref.rsplit("/", 1)[1]]
+    assert set(form["required"]) == {"image", "model", "width", "height", "params"}
+    responses = operation["responses"]
+    assert responses["200"]["content"]["application/json"]["schema"]["$ref"].endswith(
+        "/LocalizeResponse")
+    for status in ("401", "413", "415", "422", "503"):
+        assert responses[status]["content"]["application/json"]["schema"]["$ref"].endswith(
+            "/ErrorBody"), status
+    assert "HTTPBearer" in schema["components"]["securitySchemes"]
+
+
+def test_unknown_paths_and_methods_answer_json(client):
+    assert client.get("/v1/nothing").json()["error"] == "not_found"
+    response = client.get("/v1/localize")
+    assert response.status_code == 405 and response.json()["error"] == "method_not_allowed"

@@ -1,0 +1,129 @@
+"""The service's parts on their own: the worker pool and its admission count, the image
+header reader (against OpenCV's encoders, and fuzzed), and the camera fields."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rlocs_core.service.camera_fields import parse_camera, parse_numbers
+from rlocs_core.service.errors import RequestError
+from rlocs_core.service.pool import LocalizerPool
+from rlocs_core.service.upload import check_size, decode, read_header
+
+
+class Counter:
+    """Stands in for a localizer: the pool is generic in what each worker owns."""
+
+    made = 0
+
+    def __init__(self) -> None:
+        Counter.made += 1
+        self.threads: set[str] = set()
+
+
+def test_each_worker_owns_one_localizer_built_at_start():
+    Counter.made = 0
+    pool = LocalizerPool(Counter, workers=3, queue_limit=0)
+    assert Counter.made == 3  # before any job
+    futures = [pool.submit(lambda owned: (owned.threads.add(threading.current_thread().name),
+                                          time.sleep(0.01), owned)[-1])
+               for _ in range(30)]
+    owners = [future.result(10) for future in futures]
+    pool.close()
+    assert len({id(owner) for owner in owners}) <= 3
+    assert all(len(owner.threads) == 1 for owner in owners), "a localizer shared by threads"
+
+
+def test_admission_stops_at_workers_plus_queue_limit():
+    pool = LocalizerPool(Counter, workers=2, queue_limit=1)
+    assert [pool.try_admit() for _ in range(4)] == [True, True, True, False]
+    assert pool.stats()["admitted"] == 3
+    pool.release()
+    assert pool.try_admit()
+    pool.close()
+
+
+def test_a_failing_job_fails_its_future_and_the_worker_goes_on():
+    pool = LocalizerPool(Counter, workers=1, queue_limit=0)
+    failing = pool.submit(lambda owned: 1 / 0)
+    with pytest.raises(ZeroDivisionError):
+        failing.result(10)
+    assert pool.submit(lambda owned: "still here").result(10) == "still here"
+    assert pool.stats()["busy"] == 0
+    pool.close()
+
+
+def test_retry_after_follows_the_mean_job_time_and_the_admitted_work():
+    pool = LocalizerPool(Counter, workers=1, queue_limit=10)
+    assert pool.retry_after_s() == 1  # nothing measured yet
+    pool.submit(lambda owned: time.sleep(1.2)).result(10)  # a job of at least 1.2 s
+    for _ in range(3):
+        pool.try_admit()
+    three = pool.retry_after_s()
+    assert three >= 4  # 3 jobs of >= 1.2 s on one worker, rounded up
+    for _ in range(3):
+        pool.try_admit()
+    assert pool.retry_after_s() >= 2 * three - 1
+    pool.close()
+
+
+def _encoded(extension: str, flags: list[int] | None = None, size=(37, 53)) -> bytes:
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 255, (*size, 3), dtype=np.uint8)
+    return cv2.imencode(extension, image, flags or [])[1].tobytes()
+
+
+@pytest.mark.parametrize(("data", "format"), [
+    (_encoded(".jpg"), "JPEG"),
+    (_encoded(".jpg", [cv2.IMWRITE_JPEG_PROGRESSIVE, 1]), "JPEG"),
+    (_encoded(".png"), "PNG"),
+], ids=["baseline-jpeg", "progressive-jpeg", "png"])
+def test_the_header_gives_the_size_opencv_decodes(data, format):
+    header = read_header(data, max_pixels=10_000)
+    assert (header.format, header.width, header.height) == (format, 53, 37)
+    assert decode(data, header).shape == (37, 53, 3)
+
+
+def test_the_pixel_limit_is_checked_before_decoding():
+    data = _encoded(".png", size=(100, 100))
+    with pytest.raises(RequestError) as refused:
+        read_header(data, max_pixels=9_999)
+    assert refused.value.status_code == 413
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.one_of(st.binary(max_size=300),
+                 st.binary(max_size=300).map(lambda tail: b"\xff\xd8" + tail),
+                 st.binary(max_size=300).map(lambda tail: b"\x89PNG\r\n\x1a\n" + tail),
+                 st.integers(0, 2000).map(lambda cut: _encoded(".jpg")[:cut])))
+def test_any_bytes_are_a_request_error_or_an_image(data):
+    """Whatever is uploaded: a 4xx, or pixels; never another exception."""
+    try:
+        header = read_header(data, max_pixels=1 << 20)
+        pixels = decode(data, header)
+    except RequestError as error:
+        assert 400 <= error.status_code < 500 and error.field == "image"
+    else:
+        assert pixels.dtype == np.uint8 and pixels.ndim == 3
+
+
+@pytest.mark.parametrize("text", ["[256, 256, 160, 120]", "256,256,160,120",
+                                  "256 256 160 120", " [256,256, 160 ,120] "])
+def test_params_are_a_json_list_or_separated_numbers(text):
+    assert parse_numbers(text) == [256.0, 256.0, 160.0, 120.0]
+
+
+def test_a_camera_from_good_fields():
+    camera = parse_camera("simple_radial", 320, 240, "[250, 160, 120, -0.01]")
+    assert (camera.model, camera.width, camera.height) == ("SIMPLE_RADIAL", 320, 240)
+    check_size(np.zeros((240, 320, 3), np.uint8), camera)
+    with pytest.raises(RequestError, match="320x240") as wrong:
+        check_size(np.zeros((240, 321, 3), np.uint8), camera)
+    assert wrong.value.field == "width"

@@ -1,0 +1,94 @@
+"""rlocs installs from its wheel: built from a copy of the sources, installed into a fresh
+virtual environment, and run from outside the checkout, it finds its shipped recipes by
+name and runs the small synthetic demo.
+
+What comes from the wheel is rlocs itself: code, recipes, entry points and the `rlocs`
+script (the test checks that ``rlocs_core`` is imported from the new environment and that
+the checkout is not on its path). The dependencies (torch, pycolmap, ... about 1.5 GB) are
+the dev environment's, reached through a ``.pth`` path entry: installing them again from
+the disk takes minutes and tests pip, not rlocs. A path entry does not run the dev
+environment's own ``.pth`` files, so the editable install there stays invisible.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import pytest
+
+from .conftest import REPO
+
+SOURCES = ("pyproject.toml", "README.md", "LICENSE", "recipes", "rlocs_core", "rlocs_plugins")
+TIMEOUT_S = 600
+
+
+def run(command: list[str], cwd: Path, env: dict[str, str] | None = None) -> str:
+    done = subprocess.run(command, cwd=cwd, capture_output=True, text=True, timeout=TIMEOUT_S,
+                          env=env)
+    assert done.returncode == 0, f"{command}\n{done.stdout}\n{done.stderr}"
+    return done.stdout
+
+
+def build_wheel(tmp_path: Path) -> Path:
+    """The wheel of a copy of the sources (a build in the checkout would write build/ there)."""
+    source = tmp_path / "source"
+    for name in SOURCES:
+        if (REPO / name).is_dir():
+            shutil.copytree(REPO / name, source / name, symlinks=True,
+                            ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            source.mkdir(exist_ok=True)
+            shutil.copy2(REPO / name, source / name)
+    run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--quiet",
+         "-w", str(tmp_path / "dist"), str(source)], tmp_path)
+    (wheel,) = (tmp_path / "dist").glob("rlocs-*.whl")
+    return wheel
+
+
+def fresh_environment(tmp_path: Path, wheel: Path) -> Path:
+    """A new virtual environment with the wheel installed; its ``bin`` directory."""
+    venv = tmp_path / "venv"
+    run([sys.executable, "-m", "venv", "--without-pip", str(venv)], tmp_path)
+    python = venv / "bin" / "python"
+    purelib = Path(run([str(python), "-c", "import sysconfig; print(sysconfig.get_path("
+                        "'purelib'))"], tmp_path).strip())
+    (purelib / "dev-dependencies.pth").write_text(sysconfig.get_path("purelib") + "\n")
+    run([sys.executable, "-m", "pip", "--python", str(python), "install", "--quiet",
+         "--no-deps", "--no-index", str(wheel)], tmp_path)
+    return venv / "bin"
+
+
+@pytest.mark.slow
+def test_the_wheel_installs_and_runs_outside_the_checkout(tmp_path):
+    wheel = build_wheel(tmp_path)
+    bin_dir = fresh_environment(tmp_path, wheel)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    env = {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}
+    env["RLOCS_CACHE"] = str(tmp_path / "cache")
+
+    where = run([str(bin_dir / "python"), "-c", "import json, sys, rlocs_core; "
+                 "print(rlocs_core.__file__); print(json.dumps(sys.path))"], elsewhere, env)
+    module, path = where.splitlines()
+    assert module.startswith(str(tmp_path / "venv")), module
+    assert str(REPO) not in json.loads(path), path
+
+    listing = run([str(bin_dir / "rlocs"), "recipe", "list"], elsewhere, env)
+    shipped = sorted(p.stem for p in (REPO / "recipes").glob("*.yaml"))
+    assert [line.split()[0] for line in listing.splitlines()[1:]] == shipped
+    assert str(tmp_path / "venv") in listing.splitlines()[0]
+    assert "default  " in listing and "Offline RLOCS" in listing
+
+    checked = run([str(bin_dir / "rlocs"), "recipe", "check", "default"], elsewhere, env)
+    assert checked.rstrip().endswith("# default: valid")
+
+    demo = run([str(bin_dir / "rlocs"), "--quiet", "demo", "--small", "--recipe", "default",
+                "--out", "demo"], elsewhere, env)
+    assert "query_day" in demo and "query_night" in demo, demo
+    assert (elsewhere / "demo" / "results" / "query_day" / "evaluation.json").is_file()
