@@ -1,0 +1,110 @@
+"""`rlocs report`: the page made from real runs on the synthetic street opens in headless
+Chromium with every plot decoded and no console error."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from rlocs_core.ablation.cells import OK, Outcome
+from rlocs_core.ablation.runner import CellRecord
+from rlocs_core.cli import main
+from rlocs_core.html_report.discover import discover
+from rlocs_core.outputs import write_json
+
+PLOTS = ("error-curves", "stage-seconds", "retrieval-hits", "query-panel", "map-3d")
+
+
+@pytest.fixture(scope="module")
+def runs(small_scene, small_map, tmp_path_factory) -> Path:
+    """Two runs against the default map, as `rlocs localize` + `rlocs evaluate --out` leave
+    them (the `rlocs run` layout without its own copy of the map): day and night queries."""
+    root = tmp_path_factory.mktemp("runs")
+    for session in ("query_day", "query_night"):
+        target = root / session
+        assert main(["--quiet", "localize", "--map", str(small_map), "--query",
+                     str(small_scene / session), "--out", str(target / "localization")]) == 0
+        assert main(["--quiet", "evaluate", str(target / "localization"), "--ground-truth",
+                     str(small_scene / "ground_truth" / session / "trajectories.txt"),
+                     "--query", str(small_scene / session), "--out", str(target)]) == 0
+    return root
+
+
+def _open(page, html: Path) -> dict:
+    page.goto(html.resolve().as_uri())
+    page.wait_for_load_state("load")
+    return page.evaluate("""() => ({
+        plots: Array.from(document.querySelectorAll('figure.plot')).map(f => f.dataset.plot),
+        images: Array.from(document.images).map(i => [i.complete, i.naturalWidth]),
+        summary_rows: document.querySelectorAll('#summary tr').length - 1,
+        hit_tables: document.querySelectorAll('table.hits').length,
+        seen_chips: document.querySelectorAll('.chip.sees').length,
+    })""")
+
+
+def test_report_of_a_directory_of_runs_opens_in_a_browser(runs, tmp_path, browser_page):
+    html = tmp_path / "report.html"
+    assert main(["report", str(runs), "--out", str(html), "--queries", "2", "--quiet"]) == 0
+    text = html.read_text()
+    # Self-contained: no script or style sheet fetched, no image but inline data.
+    assert not re.search(r"<script|<link|src=\"(?!data:)", text)
+    found = _open(browser_page, html)
+    assert browser_page.console_errors == []
+    assert found["summary_rows"] == 2 and found["hit_tables"] == 2
+    for plot in ("error-curves", "stage-seconds", "retrieval-hits"):
+        assert found["plots"].count(plot) == 1, plot
+    assert found["plots"].count("query-panel") == 4  # 2 queries x 2 runs
+    assert found["plots"].count("map-3d") == 2
+    assert len(found["images"]) == len(found["plots"])
+    assert all(complete and width > 0 for complete, width in found["images"])
+    # Day queries' top candidates do see the query's area (ground truth and map found).
+    assert found["seen_chips"] > 0
+    assert "query_day · default" in text and "query_night · default" in text
+
+
+def test_report_of_an_ablation_names_rows_and_columns(runs, browser_page):
+    ablation = runs.parent / f"{runs.name}-ablation"
+    (ablation / "cells").mkdir(parents=True, exist_ok=True)
+    for index, session in enumerate(("query_day", "query_night")):
+        # A cell as `rlocs ablate` stores it, its run being one made above.
+        record = CellRecord(f"cell{index}", "baseline", f"synthetic-{session}", "digest",
+                            Outcome(OK, {"recall": [100.0]}, details={
+                                "runs": [str(runs / session / "localization")],
+                                "thresholds": [[0.5, 5.0]]}), 1.0, [])
+        write_json(ablation / "cells" / f"cell{index}.json", record.to_json())
+    assert main(["report", str(ablation), "--queries", "0", "--quiet"]) == 0
+    html = ablation / "report.html"
+    text = html.read_text()
+    assert "baseline · synthetic-query_day" in text
+    assert "(0.5 m, 5°)" in text  # the cell's thresholds, not the recipe's
+    found = _open(browser_page, html)
+    assert browser_page.console_errors == []
+    assert all(complete and width > 0 for complete, width in found["images"])
+    assert set(found["plots"]) == set(PLOTS) - {"query-panel"}
+
+
+def test_bad_run_dir_is_a_clear_error(tmp_path, capsys):
+    assert main(["report", str(tmp_path / "absent"), "--quiet"]) == 2
+    assert f"run directory {tmp_path / 'absent'} does not exist" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["report", str(tmp_path / "empty"), "--quiet"]) == 2
+    assert "holds no rlocs results" in capsys.readouterr().err
+    assert list((tmp_path / "empty").iterdir()) == []
+
+
+def test_a_run_layout_finds_its_map_through_the_staging_name(runs, small_map, tmp_path):
+    """`rlocs run` localizes against OUT's staging copy (.OUT.tmp-PID/map) and records that
+    path; the report reads it back as OUT/map."""
+    run = tmp_path / "run"
+    shutil.copytree(runs / "query_day", run)
+    (run / "map").symlink_to(small_map)
+    summary = json.loads((run / "localization" / "localization.json").read_text())
+    summary["map"] = str(tmp_path / ".run.tmp-999" / "map")
+    write_json(run / "localization" / "localization.json", summary)
+    (entry,) = discover(run)
+    assert entry.map_dir == run / "map"
+    assert entry.ground_truth is not None and entry.label == "run · default"
