@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Callable
 from functools import partial
@@ -11,6 +12,9 @@ from typing import Any
 
 from rlocs_core import __version__
 from rlocs_core.errors import RlocsError
+from rlocs_core.recipe_catalog import command_recipe_list
+from rlocs_core.retrieval_evaluation_command import command_evaluate_retrieval
+from rlocs_core.segmentation.evaluate import command_evaluate_segmentation
 from rlocs_core.workflows import (
     DEFAULT_RECIPE,
     command_demo,
@@ -21,6 +25,16 @@ from rlocs_core.workflows import (
     command_recipe_check,
     command_run,
 )
+
+
+def _deferred(module: str, function: str) -> Callable[[Any], Any]:
+    """A handler importing ``module`` only when its command runs: torch, FastAPI and Ray are
+    slow to import, and the other commands need not wait for them."""
+
+    def handler(args: Any) -> Any:
+        return getattr(importlib.import_module(module), function)(args)
+
+    return handler
 
 
 def _add_recipe_arguments(
@@ -76,6 +90,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_mapping_commands(add_command)
     _add_evaluation_commands(add_command)
     _add_run_command(add_command)
+    _add_ablate_command(add_command)
+    _add_import_command(add_command)
+    _add_report_command(add_command)
+    _add_serve_command(add_command)
+    _add_training_commands(add_command)
     _add_demo_command(add_command)
     return parser
 
@@ -96,6 +115,12 @@ def _add_inspection_commands(add_command: Callable[..., argparse.ArgumentParser]
     )
     _add_recipe_arguments(check)
     check.set_defaults(handler=command_recipe_check)
+    listing = recipe_commands.add_parser(
+        "list", help="list the shipped recipes",
+        description="Name and description of each recipe shipped with rlocs; give a name "
+                    "where a recipe is asked for (e.g. --recipe default).",
+    )
+    listing.set_defaults(handler=command_recipe_list)
 
 
 def _add_mapping_commands(add_command: Callable[..., argparse.ArgumentParser]) -> None:
@@ -124,7 +149,7 @@ def _add_mapping_commands(add_command: Callable[..., argparse.ArgumentParser]) -
     localize.set_defaults(handler=command_localize)
 
 
-EVALUATION_KINDS = ("localization",)
+EVALUATION_KINDS = ("localization", "segmentation", "retrieval")
 """Sub-commands of `rlocs evaluate`; a bare `rlocs evaluate RESULTS` means `localization`."""
 
 
@@ -137,6 +162,8 @@ def _add_evaluation_commands(add_command: Callable[..., argparse.ArgumentParser]
     )
     kinds = evaluate.add_subparsers(dest="evaluate_kind", required=True, metavar="KIND")
     _add_evaluate_localization(kinds)
+    _add_evaluate_segmentation(kinds)
+    _add_evaluate_retrieval(kinds)
 
 
 def _add_evaluate_localization(kinds: Any) -> None:
@@ -154,6 +181,55 @@ def _add_evaluate_localization(kinds: Any) -> None:
                           help="directory for evaluation.json and evaluation.csv")
     _add_thresholds_argument(evaluate)
     evaluate.set_defaults(handler=command_evaluate)
+
+
+def _add_evaluate_segmentation(kinds: Any) -> None:
+    evaluate = kinds.add_parser(
+        "segmentation", help="compare segmenters' labels with ground-truth label images",
+        description="mIoU over the 19 Cityscapes classes, IoU per class and milliseconds per "
+                    "1024x512 image of each segmenter, as a table shaped like the paper's "
+                    "Table 2 (docs/segmentation.md).",
+    )
+    evaluate.add_argument("--data", type=Path, required=True,
+                          help="Cityscapes directory (leftImg8bit/, gtFine/ *_labelTrainIds.png), "
+                               "the same files side by side, or a synthetic scene")
+    evaluate.add_argument("--split", default="val", help="Cityscapes split (default: val)")
+    evaluate.add_argument("--recipe", dest="recipes", action="append", type=Path, default=[],
+                          metavar="RECIPE", help="evaluate this recipe's segmenter (repeatable)")
+    evaluate.add_argument("--segmenter", dest="segmenters", action="append", default=[],
+                          metavar="NAME[:KEY=VALUE,...]",
+                          help="evaluate this segmenter plugin with these params (repeatable), "
+                               "e.g. espnetv2:scale=1.0")
+    evaluate.add_argument("--set", dest="overrides", action="append", default=[],
+                          metavar="KEY=VALUE", help="override a value of every --recipe")
+    evaluate.add_argument("--out", type=Path, default=None,
+                          help="directory for segmentation.json, segmentation.csv and labels/")
+    evaluate.add_argument("--colour-labels", action="store_true",
+                          help="also write a colour-coded label PNG beside each label image")
+    evaluate.add_argument("--timing-repeats", type=int, default=3, metavar="N",
+                          help="timed runs on a 1024x512 image (default 3; 0: no timing)")
+    evaluate.add_argument("--limit", type=int, default=None, metavar="N",
+                          help="evaluate the first N images only")
+    evaluate.set_defaults(handler=command_evaluate_segmentation)
+
+
+def _add_evaluate_retrieval(kinds: Any) -> None:
+    evaluate = kinds.add_parser(
+        "retrieval", help="revisited Oxford/Paris mAP and mP@k of image rankings",
+        description="Easy / Medium / Hard mAP and mP@1,5,10 of rankings against revisitop "
+                    "ground truth (gnd_roxford5k.pkl, gnd_rparis6k.pkl), as the paper's "
+                    "Table 1 (docs/retrieval.md).",
+    )
+    evaluate.add_argument("--gnd", type=Path, action="append", required=True, metavar="FILE",
+                          help="revisitop ground-truth pickle (repeatable, one per --ranks)")
+    evaluate.add_argument("--ranks", type=Path, action="append", required=True, metavar="FILE",
+                          help="rankings: .npy (database x queries indices, as revisitop) or "
+                               "text lines `query, database_image[, score]` (repeatable)")
+    evaluate.add_argument("--label", default=None,
+                          help="the table row's name (default: the first --ranks file's stem)")
+    evaluate.add_argument("--out", type=Path, default=None,
+                          help="directory for retrieval_evaluation.json and .csv")
+    evaluate.set_defaults(handler=command_evaluate_retrieval)
 
 
 def _add_run_command(add_command: Callable[..., argparse.ArgumentParser]) -> None:
@@ -174,6 +250,149 @@ def _add_run_command(add_command: Callable[..., argparse.ArgumentParser]) -> Non
     run.set_defaults(handler=command_run)
 
 
+def _add_training_commands(add_command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`train KIND`: train a learned component on the user's data."""
+    train = add_command("train", help="train a learned component (segmenter, retrieval)",
+                        description="Train a network on data in a standard layout; writes "
+                                    "checkpoints and resumes from the last one.")
+    kinds = train.add_subparsers(dest="train_kind", required=True, metavar="KIND")
+    _add_train_retrieval(kinds)
+    _add_train_segmenter(kinds)
+
+
+def _add_train_retrieval(kinds: Any) -> None:
+    from rlocs_core.retrieval_training.command import add_arguments
+
+    retrieval = kinds.add_parser(
+        "retrieval", help="train the ResNet-GeM-ArcFace global descriptor",
+        description="ArcFace training of ResNet-GeM on a CSV of (image, landmark), as Google "
+                    "Landmarks v2 publishes it, or on scene folders (docs/retrieval.md).",
+    )
+    add_arguments(retrieval)
+    retrieval.set_defaults(handler=_deferred("rlocs_core.retrieval_training.command",
+                                             "command_train_retrieval"))
+
+
+def _add_train_segmenter(kinds: Any) -> None:
+    train = kinds.add_parser(
+        "segmenter", help="train the paper's BiSeNetV2 variant (Table 2) for the bisenetv2 plugin",
+        description="Poly-lr SGD/AdamW with OHEM cross-entropy and random scale/crop/flip on "
+                    "Cityscapes-layout data or synthetic scenes; writes OUT/checkpoint.pt every "
+                    "--checkpoint-every iterations, resumes from it, ends with OUT/model.pt "
+                    "(docs/segmentation.md).",
+    )
+    train.add_argument("--data", type=Path, action="append", required=True, metavar="DIR",
+                       help="Cityscapes directory (leftImg8bit/, gtFine/ *_labelTrainIds.png), "
+                            "the same files side by side, or a synthetic scene (repeatable)")
+    train.add_argument("--out", type=Path, required=True, help="output directory (resumed)")
+    train.add_argument("--config", type=Path, default=None,
+                       help="training config YAML, or a shipped name (recipes/segmentation/: "
+                            "bisenetv2-baseline ... bisenetv2-full); default: plain BiSeNetV2")
+    train.add_argument("--iterations", type=int, default=None, help="optimizer steps in all")
+    train.add_argument("--batch-size", type=int, default=None, help="crops per step")
+    train.add_argument("--crop", type=_crop_size, default=None, metavar="HxW",
+                       help="crop height x width, e.g. 512x1024")
+    train.add_argument("--lr", type=float, default=None, help="peak learning rate")
+    train.add_argument("--seed", type=int, default=None, help="seed of the whole run")
+    train.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
+                       help="iterations between checkpoints")
+    train.add_argument("--workers", type=int, default=None, help="data loading processes")
+    train.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
+                       help="auto: CUDA when present, else CPU")
+    train.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS,
+                       help="no progress bar")
+    train.set_defaults(handler=_deferred("rlocs_core.segmentation.training",
+                                         "command_train_segmenter"))
+
+
+def _crop_size(text: str) -> tuple[int, int]:
+    height, _, width = text.lower().partition("x")
+    if not (height.isdigit() and width.isdigit()):
+        raise argparse.ArgumentTypeError(f"crop {text!r} must be HEIGHTxWIDTH, e.g. 512x1024")
+    return int(height), int(width)
+
+
+def _add_ablate_command(add_command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`ablate`: every cell of a table spec (docs/ablation.md)."""
+    ablate = add_command(
+        "ablate", help="run a table spec: recipes x datasets, printed as the paper's table",
+        description="Run every cell of a table spec (recipes/tables/*.yaml), sharing maps "
+                    "and features between rows and resuming finished cells; print the table "
+                    "and write OUT/table.{md,csv,json,tex}. Exit status 1 if a cell failed.",
+    )
+    ablate.add_argument("spec", type=Path,
+                        help="table spec YAML, or the name of a shipped one (table5)")
+    ablate.add_argument("--data", action="append", default=[], metavar="NAME=PATH",
+                        help="bind the spec's dataset NAME to a dataset directory; repeat a "
+                             "NAME to pool several directories")
+    ablate.add_argument("--out", type=Path, default=None,
+                        help="output directory, kept between runs (default: ablations/SPEC)")
+    _add_cache_arguments(ablate)
+    ablate.set_defaults(handler=_deferred("rlocs_core.ablation.command", "command_ablate"))
+
+
+def _add_import_command(add_command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`import`: a downloaded dataset to rlocs' layout (docs/importers.md)."""
+    from rlocs_core.importers.command import add_import_arguments, command_import
+
+    importer = add_command(
+        "import", help="convert a downloaded dataset (Aachen, InLoc, Cambridge, 7-Scenes, "
+                       "COLMAP, Cityscapes, R-Oxford/Paris) to rlocs' layout",
+        description="Read DATASET as downloaded into SRC and write OUT: kapture mapping/ and "
+                    "query/ sessions with ground_truth/trajectories.txt where the query poses "
+                    "are public, and rlocs_dataset.json (see docs/importers.md).",
+    )
+    add_import_arguments(importer)
+    importer.set_defaults(handler=command_import)
+
+
+def _add_serve_command(add_command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`serve`: a map behind an HTTP API and an upload page (docs/service.md)."""
+    from rlocs_core.service.settings import ServiceSettings  # pydantic only, no FastAPI
+
+    default = ServiceSettings()
+    serve = add_command(
+        "serve", help="serve a map over HTTP: POST a photo and its camera, get its pose",
+        description="Load MAP_DIR and the recipe once, then answer POST /v1/localize, "
+                    "GET /v1/health and GET /v1/map (OpenAPI at /openapi.json), with an "
+                    "upload page at /. See docs/service.md.",
+    )
+    serve.add_argument("map", type=Path, metavar="MAP_DIR", help="map directory")
+    _add_recipe_arguments(serve, recipe_help="the recipe YAML file (default: the map's own, "
+                          "MAP_DIR/rlocs/recipe.yaml)")
+    serve.add_argument("--host", default=default.host, help="address to listen on")
+    serve.add_argument("--port", type=int, default=default.port, help="port (0: any free one)")
+    serve.add_argument("--workers", type=int, default=default.workers,
+                       help="threads localizing at once, each with its own localizer")
+    serve.add_argument("--queue-limit", type=int, default=default.queue_limit,
+                       help="requests admitted beyond the busy workers; more get 503")
+    serve.add_argument("--max-image-bytes", type=int, default=default.max_image_bytes,
+                       help="largest upload in bytes (413 above)")
+    serve.add_argument("--max-image-pixels", type=int, default=default.max_image_pixels,
+                       help="largest width x height, checked before decoding (413 above)")
+    serve.add_argument("--upload-timeout", type=float, default=default.upload_timeout_s,
+                       metavar="SECONDS", help="longest pause within an upload (408 after)")
+    serve.add_argument("--token-file", type=Path, default=None,
+                       help="require `Authorization: Bearer TOKEN`, TOKEN read from this file")
+    serve.set_defaults(handler=_deferred("rlocs_core.service.command", "command_serve"))
+
+
+def _add_report_command(add_command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`report`: one static HTML page for a run directory (docs/report.md)."""
+    report = add_command(
+        "report", help="write an HTML report of a `rlocs run` (or `rlocs ablate`) directory",
+        description="One self-contained HTML page: error curves, per-stage seconds, "
+                    "retrieval hits, query/candidate views and a 3D view of map and poses.",
+    )
+    report.add_argument("run_dir", type=Path, metavar="RUN_DIR",
+                        help="an `rlocs run` output, or a directory holding several")
+    report.add_argument("--out", type=Path, default=None,
+                        help="HTML file to write (default: RUN_DIR/report.html)")
+    report.add_argument("--queries", type=int, default=3,
+                        help="how many queries to show beside their candidates (default: 3)")
+    report.set_defaults(handler=_deferred("rlocs_core.html_report.command", "command_report"))
+
+
 def _add_demo_command(add_command: Callable[..., argparse.ArgumentParser]) -> None:
     """`demo`: the synthetic street end to end."""
     demo = add_command(
@@ -184,6 +403,9 @@ def _add_demo_command(add_command: Callable[..., argparse.ArgumentParser]) -> No
     _add_recipe_arguments(demo, recipe_default=DEFAULT_RECIPE)
     demo.add_argument("--out", type=Path, default=Path("demo_out"), help="output directory")
     demo.add_argument("--seed", type=int, default=0, help="seed of the synthetic scene")
+    demo.add_argument("--small", action="store_true",
+                      help="a small street (320x240 pixels, 8 mapping images, 3 day and 3 "
+                           "night queries): a quick check of an installation")
     _add_cache_arguments(demo)
     demo.set_defaults(handler=command_demo)
 
@@ -217,14 +439,14 @@ def main(argv: list[str] | None = None) -> int:
         list(sys.argv[1:] if argv is None else argv)))
     _merge_recipe_arguments(parser, args)
     try:
-        args.handler(args)
+        status = args.handler(args)
     except RlocsError as error:
         print(f"rlocs: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("rlocs: interrupted; no partial output was left", file=sys.stderr)
         return 130
-    return 0
+    return status if isinstance(status, int) else 0  # `ablate`: 1 if a cell failed
 
 
 if __name__ == "__main__":

@@ -57,6 +57,12 @@ class LocalFeature(Plugin):
     def extract(self, image: np.ndarray) -> Features:
         """Features of an RGB uint8 (H, W, 3) image, keypoints in COLMAP pixel convention."""
 
+    def extract_batch(self, images: list[np.ndarray]) -> list[Features]:
+        """Features of several images, in order. Mapping calls it with
+        ``mapping.extraction_batch`` images at a time; a plugin whose network batches
+        (``rlocs_plugins.learned``) overrides it, the default extracts one by one."""
+        return [self.extract(image) for image in images]
+
 
 class Matcher(Plugin):
     """Matches two sets of local features.
@@ -69,6 +75,20 @@ class Matcher(Plugin):
     #: being the one its contract runs on; None (the default): any descriptor. A recipe
     #: pairing it with another local feature fails at load (``rlocs recipe check``).
     accepts_features: ClassVar[tuple[str, ...] | None] = None
+
+    @classmethod
+    def recipe_mismatch(cls, feature_plugin: str, feature_params: dict[str, Any],
+                        params: dict[str, Any]) -> str | None:
+        """Why this matcher, with ``params``, cannot match the features of ``feature_plugin``
+        with ``feature_params`` (both validated), or None. ``rlocs recipe check`` reports it.
+        The default checks ``accepts_features``; a matcher that needs more (the hybrid's one
+        matcher per feature) overrides it."""
+        if cls.accepts_features is None or feature_plugin in cls.accepts_features:
+            return None
+        return (f"{cls.name!r} matches only the features of local_feature "
+                f"{', '.join(map(repr, cls.accepts_features))}, but local_feature.plugin is "
+                f"{feature_plugin!r}; set local_feature.plugin to {cls.accepts_features[0]!r}, "
+                f"or choose a matcher for {feature_plugin!r} (e.g. mnn)")
 
     @abstractmethod
     def match(self, a: Features, b: Features) -> Matches:
@@ -87,6 +107,24 @@ class GlobalDescriptor(Plugin):
 
     def fit(self, images: Iterable[np.ndarray]) -> None:
         """Learn state (codebooks, whitening) from mapping images. Stateless plugins skip it."""
+
+    def fit_describe(self, images: Iterable[tuple[str, np.ndarray]]) -> dict[str, np.ndarray]:
+        """Fit on the mapping images and describe each of them, reading each image once.
+
+        ``images`` yields (record name, RGB uint8 image) pairs and is consumed once. Returns
+        each name's (D,) descriptor, as ``describe_named`` would give it after ``fit``.
+        Optional: when a plugin implements it (``offers_fit_describe``), building a map calls
+        it instead of ``fit`` and ``describe_named``, also for a plugin that needs no fit
+        (e.g. to describe the mapping images in batches). A plugin without it is fitted with
+        ``fit`` (when it ``requires_fit``), then described: each mapping image read twice.
+        """
+        raise NotImplementedError(f"{type(self).__name__} does not implement fit_describe; "
+                                  "the core calls fit and describe_named instead")
+
+    @classmethod
+    def offers_fit_describe(cls) -> bool:
+        """Whether this plugin implements ``fit_describe`` (the core then uses it)."""
+        return cls.fit_describe is not GlobalDescriptor.fit_describe
 
     def state(self) -> dict[str, np.ndarray]:
         """Fitted state as arrays, saved with the map."""

@@ -1,6 +1,7 @@
 """YAML recipes: which plugin does each stage, with what parameters.
 
-A recipe may start with ``extends: other.yaml`` (relative to its own file); its keys are
+A recipe may start with ``extends: other.yaml`` (relative to its own file; where there is
+no such file, a shipped recipe of that name, e.g. ``extends: default``); its keys are
 then merged over the parent's, mappings key by key, everything else replaced. A component
 whose ``plugin`` changes takes only the params the child gives.
 """
@@ -25,7 +26,9 @@ from pydantic import (
 
 from rlocs_core import __version__
 from rlocs_core.errors import PluginError, RecipeError
+from rlocs_core.recipe_catalog import shipped_recipe
 from rlocs_core.registry import Registry, default_registry
+from rlocs_core.search import SearchSettings
 from rlocs_core.validation import format_validation_error
 
 PAPER_THRESHOLDS: list[tuple[float, float]] = [(0.25, 2.0), (0.5, 5.0), (5.0, 10.0)]
@@ -70,6 +73,13 @@ class MappingSettings(_Strict):
     max_epipolar_error_px: PositiveFloat = 4.0
     max_reprojection_error_px: PositiveFloat = 4.0
     min_triangulation_angle_deg: float = Field(1.5, ge=0.0, le=90.0)
+    exclude_labels: list[int] = Field(
+        default_factory=list,
+        description="drop map points whose voted label is one of these, e.g. Cityscapes' "
+                    "dynamic classes [11, ..., 18]; needs a segmenter")
+    extraction_batch: PositiveInt = Field(
+        1, description="mapping images per LocalFeature.extract_batch call: more helps a "
+                       "network on a GPU; on a CPU it only costs memory")
 
 
 class ClusteringSettings(_Strict):
@@ -149,7 +159,24 @@ class EvaluationSettings(_Strict):
 
 
 class ExecutionSettings(_Strict):
-    workers: PositiveInt = 1
+    """Where independent units of work run (docs/scale-out.md); results never depend on it."""
+
+    backend: Literal["serial", "threads", "ray"] = "threads"
+    workers: PositiveInt = Field(1, description="threads, or Ray actors of one CPU each")
+    address: str | None = Field(
+        None, description="ray: the cluster to join (`auto`, `ray://HOST:10001`); null starts "
+        "a local one with `workers` CPUs"
+    )
+
+    @model_validator(mode="after")
+    def _backend_takes_its_settings(self) -> ExecutionSettings:
+        if self.backend == "serial" and self.workers > 1:
+            raise ValueError("backend: serial runs one item at a time; set workers: 1, or "
+                             "backend: threads (or ray) for more workers")
+        if self.address is not None and self.backend != "ray":
+            raise ValueError("address: is the Ray cluster to join; set backend: ray, or remove "
+                             "address")
+        return self
 
 
 class Recipe(_Strict):
@@ -165,8 +192,18 @@ class Recipe(_Strict):
     observation_filters: list[Component] = Field(default_factory=list)
     mapping: MappingSettings = Field(default_factory=MappingSettings)
     localization: LocalizationSettings = Field(default_factory=LocalizationSettings)
+    # Nearest-neighbour search of mapping pairs and query retrieval (rlocs_core/search.py).
+    retrieval: SearchSettings = Field(default_factory=SearchSettings)
     evaluation: EvaluationSettings = Field(default_factory=EvaluationSettings)
     execution: ExecutionSettings = Field(default_factory=ExecutionSettings)
+
+    @model_validator(mode="after")
+    def _exclusion_needs_a_segmenter(self) -> Recipe:
+        if self.mapping.exclude_labels and self.segmenter is None:
+            raise ValueError("mapping.exclude_labels drops map points by their voted label, "
+                             "but the recipe has no `segmenter:` to label them; add one, or "
+                             "remove mapping.exclude_labels")
+        return self
 
     def components(self) -> dict[str, Component]:
         """The single-plugin stages the recipe sets (optional ones left out when unset)."""
@@ -205,19 +242,13 @@ def load_recipe(
 
 def _check_matcher_accepts(registry: Registry, recipe: Recipe, blame: Callable[[str], str]
                            ) -> None:
-    """A matcher that names the local features it can match (``accepts_features``) must be
-    given one of them: LightGlue's weights are trained for one descriptor."""
+    """The matcher must suit the local feature (``Matcher.recipe_mismatch``): LightGlue's
+    weights are trained for one descriptor, a hybrid needs one matcher per feature."""
     matcher = registry.get("matcher", recipe.matcher.plugin).cls
-    accepted = matcher.accepts_features  # Matcher's default None: any descriptor
-    feature = recipe.local_feature.plugin
-    if accepted is None or feature in accepted:
-        return
-    raise RecipeError(
-        f"{blame('matcher.plugin')}: matcher.plugin: {recipe.matcher.plugin!r} matches only the "
-        f"features of local_feature {', '.join(map(repr, accepted))}, but local_feature.plugin "
-        f"is {feature!r}; set local_feature.plugin to {accepted[0]!r}, or choose a matcher for "
-        f"{feature!r} (e.g. mnn)"
-    )
+    mismatch = matcher.recipe_mismatch(recipe.local_feature.plugin, recipe.local_feature.params,
+                                       recipe.matcher.params)
+    if mismatch is not None:
+        raise RecipeError(f"{blame('matcher.plugin')}: matcher.plugin: {mismatch}")
 
 
 def _blame(path: Path, overrides: list[str] | tuple[str, ...]) -> Callable[[str], str]:
@@ -297,7 +328,8 @@ def _read_with_parents(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
         cycle = " -> ".join(str(p) for p in (*chain, resolved))
         raise RecipeError(f"{path}: extends: recipes extend each other in a cycle: {cycle}")
     if not path.is_file():
-        raise RecipeError(f"recipe file {path} does not exist; give the path of a .yaml recipe")
+        raise RecipeError(f"recipe file {path} does not exist; give the path of a .yaml recipe "
+                          "or the name of a shipped one (`rlocs recipe list`)")
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as error:
@@ -313,7 +345,10 @@ def _read_with_parents(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
         return data
     if not isinstance(parent_name, str):
         raise RecipeError(f"{path}: extends: must be the path of another recipe")
-    parent = _read_with_parents(path.parent / parent_name, (*chain, resolved))
+    parent_path = path.parent / parent_name
+    if not parent_path.is_file():  # `extends: default` from anywhere: the shipped recipe
+        parent_path = shipped_recipe(parent_name) or parent_path
+    parent = _read_with_parents(parent_path, (*chain, resolved))
     return _merge(parent, data)
 
 
@@ -331,18 +366,34 @@ def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
+def _override_child(target: Any, part: str, override: str) -> dict[str, Any]:
+    """The mapping at ``part`` of ``target``: a key, or an index into a list (the parts of a
+    hybrid: ``local_feature.params.features.0.params.max_size=768``)."""
+    if isinstance(target, list):
+        if not part.isdigit() or int(part) >= len(target):
+            raise RecipeError(f"--set {override!r}: {part} is not an index of a list of "
+                              f"{len(target)}")
+        child = target[int(part)]
+    else:
+        if target.get(part) is None:  # absent, or an optional stage set to null
+            target[part] = {}
+        child = target[part]
+    if not isinstance(child, dict | list):
+        raise RecipeError(f"--set {override!r}: {part} is not a mapping")
+    return child
+
+
 def _apply_override(raw: dict[str, Any], override: str) -> None:
     key, sep, value = override.partition("=")
     if not sep or not key:
         raise RecipeError(f"--set {override!r}: write it as dotted.key=value")
     *parents, leaf = key.split(".")
-    target = raw
+    target: Any = raw
     for part in parents:
-        if target.get(part) is None:  # absent, or an optional stage set to null
-            target[part] = {}
-        target = target[part]
-        if not isinstance(target, dict):
-            raise RecipeError(f"--set {override!r}: {part} is not a mapping")
+        target = _override_child(target, part, override)
+    if isinstance(target, list):
+        raise RecipeError(f"--set {override!r}: set the keys of a list item one by one "
+                          f"({key}.KEY=VALUE)")
     try:
         update = {leaf: yaml.safe_load(value)}
     except yaml.YAMLError as error:

@@ -26,23 +26,17 @@ from rlocs_core.recipe import (
     recipe_snapshot,
     snapshot_to_yaml,
 )
+from rlocs_core.recipe_catalog import DEFAULT_RECIPE as DEFAULT_RECIPE  # re-exported (cli)
+from rlocs_core.recipe_catalog import SHIPPED_RECIPES_DIR, resolve_recipe_path
 from rlocs_core.registry import default_registry
 from rlocs_core.report import ReportRow, format_table
 from rlocs_core.scene_map import RECIPE_SNAPSHOT
 from rlocs_core.sessions import read_session, read_trajectories
 
-RECIPES_DIR = Path(__file__).resolve().parents[1] / "recipes"
-DEFAULT_RECIPE = RECIPES_DIR / "default.yaml"
-
-
-def resolve_recipe_path(path: Path) -> Path:
-    """A recipe file, or the name of one shipped in recipes/ (``default``)."""
-    if path.is_file():
-        return path
-    shipped = RECIPES_DIR / f"{path.name.removesuffix('.yaml')}.yaml"
-    if path.parent == Path(".") and shipped.is_file():
-        return shipped
-    return path  # load_recipe reports the missing file
+RECIPES_DIR = SHIPPED_RECIPES_DIR  # the shipped recipes, found by name: recipe_catalog.py
+# `rlocs demo --small`: the scene of the tests' small street, for a quick check.
+SMALL_DEMO = {"width": 320, "height": 240, "num_mapping": 8, "num_query_day": 3,
+              "num_query_night": 3}
 
 
 def _recipe(args: Any) -> Recipe:
@@ -126,6 +120,8 @@ def command_localize(args: Any) -> None:
     print(f"localized {localized} / {len(run.results)} queries into {args.out} with recipe "
           f"{recipe.name}{source}; {run.seconds_per_query:.3f} s per query (map loading "
           f"{run.map_load_seconds:.2f} s)")
+    if run.num_resumed:
+        print(f"{run.num_resumed} of them were taken from the journal of an interrupted run")
 
 
 def _evaluation_files(out: Path, evaluation: Evaluation, extra: dict[str, Any]) -> None:
@@ -256,7 +252,7 @@ def command_demo(args: Any) -> None:
 
     recipe = _recipe(args)
     scene = args.out / "scene"
-    config = SyntheticSceneConfig(seed=args.seed)
+    config = SyntheticSceneConfig(seed=args.seed, **(SMALL_DEMO if args.small else {}))
     if not scene.is_dir():
         print(f"rendering the synthetic scene (seed {args.seed}) into {scene} ...", flush=True)
         generate_scene(scene, config)

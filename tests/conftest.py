@@ -5,6 +5,8 @@ not go quiet on a machine that has their data. ``RLOCS_SHARED`` points elsewhere
 """
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -99,3 +101,30 @@ def browser_page():
         page.on("pageerror", lambda error: page.console_errors.append(str(error)))
         yield page
         browser.close()
+
+
+@contextmanager
+def one_thread_per_library() -> Iterator[None]:
+    """One thread for BLAS, OpenMP, torch and OpenCV, as a Ray actor of one CPU computes.
+    Also for tests of small networks: idle threads spinning on a busy 2-core machine made
+    them 10x slower, and their results do not depend on the thread count."""
+    import cv2
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    torch_threads, cv2_threads = torch.get_num_threads(), cv2.getNumThreads()
+    with threadpool_limits(1):
+        torch.set_num_threads(1)
+        cv2.setNumThreads(1)
+        try:
+            yield
+        finally:
+            torch.set_num_threads(torch_threads)
+            cv2.setNumThreads(cv2_threads)
+
+
+@pytest.fixture
+def single_threaded() -> Iterator[None]:
+    """``one_thread_per_library`` around a test (``pytest.mark.usefixtures``)."""
+    with one_thread_per_library():
+        yield

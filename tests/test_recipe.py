@@ -62,7 +62,7 @@ def test_overrides_apply_last():
          r"mapping\.pairs\.method: Input should be 'retrieval' or 'pose_proximity'"),
         ({"matcher": {"plugin": "superglue"}},
          r"matcher\.plugin: unknown matcher plugin 'superglue'; "
-         r"installed matcher plugins: lightglue, mnn"),
+         r"installed matcher plugins: hybrid, lightglue, mnn"),
         ({"local_feature": {"params": {"max_keypoints": -5}}},
          r"local_feature\.params: max_keypoints: Input should be greater than or equal to 1"),
         ({"local_feature": {"params": {"max_kps": 5}}},

@@ -7,6 +7,7 @@ One module per step: ``candidates`` (retrieval, per-candidate matching, FM-PnP),
 """
 
 from rlocs_core.localization.localizer import Localizer, check_map_compatible
-from rlocs_core.localization.records import Candidate, Correspondences, QueryResult
+from rlocs_core.localization.records import Candidate, Correspondences, Inliers, QueryResult
 
-__all__ = ["Candidate", "Correspondences", "Localizer", "QueryResult", "check_map_compatible"]
+__all__ = ["Candidate", "Correspondences", "Inliers", "Localizer", "QueryResult",
+           "check_map_compatible"]

@@ -16,7 +16,7 @@ from rlocs_core.images import check_image_size, read_image
 from rlocs_core.localization.candidates import CandidateMatcher, retrieve
 from rlocs_core.localization.coarse import coarse_pose
 from rlocs_core.localization.query import Query
-from rlocs_core.localization.records import PoseFit, QueryResult
+from rlocs_core.localization.records import Inliers, PoseFit, QueryResult
 from rlocs_core.localization.refinement import Refiner
 from rlocs_core.mapping.observation_constraints import sample_labels
 from rlocs_core.point_attributes import SEMANTIC_LABEL
@@ -68,6 +68,7 @@ class Localizer:
     def __init__(self, scene_map: SceneMap, recipe: Recipe, registry: Registry | None = None):
         self.map = scene_map
         self.settings = recipe.localization
+        self.search_settings = recipe.retrieval
         self.components = Components.from_recipe(recipe, registry)
         check_map_compatible(scene_map, self.components)
         self.components.global_descriptor.load_state(scene_map.global_state)
@@ -104,8 +105,8 @@ class Localizer:
         query = timed("extraction", lambda: self._query(name, pixels, camera, timed))
         descriptor = timed("retrieval", lambda: self.components.global_descriptor.describe_named(
             name, pixels))
-        candidates = timed("retrieval", lambda: retrieve(descriptor, self.map,
-                                                         self.settings.retrieval_top_k))
+        candidates = timed("retrieval", lambda: retrieve(
+            descriptor, self.map, self.settings.retrieval_top_k, self.search_settings))
         for candidate in candidates:
             timed("matching", lambda c=candidate: self.candidate_matcher.match(
                 query, c, self.components.observation_filters))
@@ -140,5 +141,7 @@ class Localizer:
         result.num_inliers = fit.num_inliers
         if fit.num_inliers >= self.settings.min_inliers:
             result.cam_from_world = fit.cam_from_world
+            inliers = fit.inliers
+            result.inliers = Inliers(query.points2d(inliers.keypoints), inliers.points)
         else:
             result.failure = "too_few_inliers"

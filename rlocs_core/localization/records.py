@@ -55,6 +55,20 @@ class PoseFit:
         return self.correspondences.subset(self.inlier_mask)
 
 
+@dataclass(frozen=True)
+class Inliers:
+    """The returned pose's inliers: query pixels (N, 2), COLMAP convention, and the ids of
+    the map points (N,) they see (rows of the map's points3d)."""
+
+    pixels: np.ndarray
+    point_ids: np.ndarray
+
+    def to_json(self) -> dict[str, Any]:
+        # Hundredths of a pixel: keypoints are no more precise, and queries.json stays small.
+        return {"pixels": np.round(self.pixels, 2).tolist(),
+                "point_ids": self.point_ids.astype(int).tolist()}
+
+
 @dataclass
 class Candidate:
     """One retrieved map image and what FM-PnP made of it (Module III)."""
@@ -155,6 +169,7 @@ class QueryResult:
     refinement: list[Iteration] = field(default_factory=list)
     coarse_uncertainty: Uncertainty | None = None
     uncertainty: Uncertainty | None = None
+    inliers: Inliers | None = None
     seconds: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -182,6 +197,7 @@ class QueryResult:
             "refinement": [i.to_json() for i in self.refinement],
             "coarse_uncertainty": _optional_json(self.coarse_uncertainty),
             "uncertainty": _optional_json(self.uncertainty),
+            "inliers": _optional_json(self.inliers),
             "seconds": self.seconds,
         }
 
@@ -194,5 +210,5 @@ def pose_json(pose: Pose | None) -> dict[str, Any]:
             "center": pose.center.tolist()}
 
 
-def _optional_json(value: Uncertainty | None) -> dict[str, Any] | None:
+def _optional_json(value: Uncertainty | Inliers | None) -> dict[str, Any] | None:
     return None if value is None else value.to_json()

@@ -18,9 +18,9 @@ import numpy as np
 from rlocs_core import __version__
 from rlocs_core.components import Components
 from rlocs_core.errors import InputError
-from rlocs_core.executor import Executor
+from rlocs_core.executor import Executor, Task
 from rlocs_core.features import Features, Matches
-from rlocs_core.geometry import Pose
+from rlocs_core.geometry import Camera, Pose
 from rlocs_core.interfaces import GlobalDescriptor, Matcher, Segmenter
 from rlocs_core.mapping.cache import FeatureCache
 from rlocs_core.mapping.extraction import extract_features
@@ -28,10 +28,10 @@ from rlocs_core.mapping.observation_constraints import point_attributes, sample_
 from rlocs_core.mapping.triangulation import TriangulatedPoints, TriangulationInput, triangulate
 from rlocs_core.mapping.two_view import epipolar_inliers
 from rlocs_core.outputs import atomic_directory, check_output_directory
-from rlocs_core.point_attributes import TRACK_LENGTH
+from rlocs_core.point_attributes import SEMANTIC_LABEL, TRACK_LENGTH
 from rlocs_core.recipe import Recipe, recipe_snapshot, snapshot_to_yaml
 from rlocs_core.registry import Registry, default_registry
-from rlocs_core.retrieval import pose_proximity_pairs, retrieval_pairs
+from rlocs_core.retrieval import ordered_descriptors, pose_proximity_pairs, retrieval_pairs
 from rlocs_core.scene_map import MapImage, SceneMap, Tracks, descriptors_at
 from rlocs_core.sessions import (
     IMAGES_DIR,
@@ -67,14 +67,14 @@ def build_map(
     check_output_directory(out_dir, [mapping_dir])  # before the work, not after
     session = read_session(Path(mapping_dir), require_poses=True)
     components = Components.from_recipe(recipe, registry)
-    executor = Executor(recipe.execution.workers, show_progress)
+    executor = Executor.from_settings(recipe.execution, show_progress)
     seconds: dict[str, float] = {}
     with _stage(seconds, "extraction"):
         features = extract_features(
             session.images, components.local_feature,
             FeatureCache.for_plugin(cache_root, components.local_feature,
                                     components.identities["local_feature"]), executor,
-            "mapping features",
+            "mapping features", recipe.mapping.extraction_batch,
         )
     with _stage(seconds, "global_descriptors"):
         global_descriptors = _global_descriptors(session, components.global_descriptor, executor)
@@ -91,6 +91,9 @@ def build_map(
                                          points.point_ids, executor)
     with _stage(seconds, "point_attributes"):
         attributes = _point_attributes(session, features, points, labels)
+        if recipe.mapping.exclude_labels:
+            points, attributes = _drop_points(points, attributes, np.isin(
+                attributes[SEMANTIC_LABEL], recipe.mapping.exclude_labels))
     scene_map = SceneMap(
         images=[MapImage(i.name, i.key, i.camera, session.poses[i.name]) for i in session.images],
         features=features,
@@ -130,6 +133,16 @@ def _stage(seconds: dict[str, float], name: str) -> Iterator[None]:
 def _global_descriptors(
     session: Session, descriptor: GlobalDescriptor, executor: Executor
 ) -> np.ndarray:
+    """(N, D) float32 in session order. A plugin offering ``fit_describe`` is fitted and
+    describes in one read of each image; others are fitted with ``fit`` (when they
+    ``requires_fit``), then described: each image read twice."""
+    if descriptor.offers_fit_describe():
+        # Read in order by one thread: a pool would buffer decoded images ahead of the plugin.
+        named = Executor(1, executor.show_progress).map(
+            lambda image: (image.name, read_session_image(image)), session.images,
+            "global descriptors")
+        return ordered_descriptors(descriptor.fit_describe(named),
+                                   [image.name for image in session.images], descriptor.name)
     if descriptor.requires_fit:
         descriptor.fit(_images_of(session))
     return np.stack(list(executor.map(
@@ -143,9 +156,45 @@ def _image_pairs(
 ) -> list[tuple[int, int]]:
     pairs_config = recipe.mapping.pairs
     if pairs_config.method == "retrieval":
-        return retrieval_pairs(global_descriptors, pairs_config.top_k)
+        return retrieval_pairs(global_descriptors, pairs_config.top_k, recipe.retrieval)
     poses = [session.poses[image.name] for image in session.images]
     return pose_proximity_pairs(poses, pairs_config.top_k)
+
+
+@dataclass(frozen=True)
+class _PosedImage:
+    """What verifying a pair needs of one image: its features, camera and known pose."""
+
+    features: Features
+    camera: Camera
+    pose: Pose
+
+
+@dataclass(frozen=True)
+class _PosedPair:
+    first: _PosedImage
+    second: _PosedImage
+
+
+class PairVerification(Task[_PosedPair, tuple[Matches, int]]):
+    """The matches of a pair that agree with its known poses, and how many agree with the
+    inverted poses (a Ray worker rebuilds the matcher from its class and params, once)."""
+
+    def __init__(self, matcher: Matcher, max_epipolar_error_px: float) -> None:
+        self.matcher = matcher
+        self.max_epipolar_error_px = max_epipolar_error_px
+
+    def run(self, pair: _PosedPair) -> tuple[Matches, int]:
+        first, second = pair.first, pair.second
+        matches = self.matcher.match(first.features, second.features)
+
+        def agreeing(pose1: Pose, pose2: Pose) -> Matches:
+            return epipolar_inliers(first.features.keypoints, first.camera, pose1,
+                                    second.features.keypoints, second.camera, pose2,
+                                    matches, self.max_epipolar_error_px)
+
+        return (agreeing(first.pose, second.pose),
+                len(agreeing(first.pose.inverse(), second.pose.inverse())))
 
 
 def _verified_matches(
@@ -158,23 +207,12 @@ def _verified_matches(
     world-to-camera still give a map (a few chance points) that localizes queries
     confidently and wrongly, so they must be caught here.
     """
-
-    def verified(pair: tuple[int, int]) -> tuple[Matches, int]:
-        first, second = session.images[pair[0]], session.images[pair[1]]
-        matches = matcher.match(features[first.name], features[second.name])
-
-        def agreeing(pose1: Pose, pose2: Pose) -> Matches:
-            return epipolar_inliers(
-                features[first.name].keypoints, first.camera, pose1,
-                features[second.name].keypoints, second.camera, pose2,
-                matches, recipe.mapping.max_epipolar_error_px,
-            )
-
-        pose1, pose2 = session.poses[first.name], session.poses[second.name]
-        return agreeing(pose1, pose2), len(agreeing(pose1.inverse(), pose2.inverse()))
-
     names = [image.name for image in session.images]
-    results = list(executor.map(verified, index_pairs, "mapping pairs"))
+    pairs = [_PosedPair(*(_PosedImage(features[names[k]], session.images[k].camera,
+                                      session.poses[names[k]]) for k in pair))
+             for pair in index_pairs]
+    task = PairVerification(matcher, recipe.mapping.max_epipolar_error_px)
+    results = list(executor.map(task, pairs, "mapping pairs"))
     _check_pose_convention(session, sum(len(matches) for matches, _ in results),
                            sum(count for _, count in results))
     return {(names[i], names[j]): matches
@@ -250,6 +288,19 @@ def _point_attributes(
                                  tracks.keypoint)
     centers = np.stack([session.poses[name].center for name in names])
     return point_attributes(points.points3d, centers, tracks, descriptors, points.errors, labels)
+
+
+def _drop_points(points: TriangulatedPoints, attributes: dict[str, np.ndarray],
+                 drop: np.ndarray) -> tuple[TriangulatedPoints, dict[str, np.ndarray]]:
+    """The map without the points marked in ``drop``: their observations become untracked
+    keypoints, the other points renumbered in order."""
+    keep = ~drop
+    renumbered = np.full(len(drop) + 1, -1, np.int64)  # the last entry maps -1 to -1
+    renumbered[np.flatnonzero(keep)] = np.arange(int(keep.sum()))
+    point_ids = {name: renumbered[ids] for name, ids in points.point_ids.items()}
+    kept = TriangulatedPoints(points.points3d[keep], points.colors[keep], points.errors[keep],
+                              point_ids)
+    return kept, {name: values[keep] for name, values in attributes.items()}
 
 
 def _manifest(
