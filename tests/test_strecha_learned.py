@@ -1,18 +1,16 @@
-"""Every learned local-feature recipe localizes every query of a Strecha scene within
-(0.25 m, 2°) (issue 7): R2D2, ALIKED, DISK, ALIKED + LightGlue, hybrid R2D2 + SIFT.
+"""Every learned local-feature recipe localizes every query of the three Strecha scenes
+within (0.25 m, 2°) (issue 7): R2D2, ALIKED, DISK, ALIKED + LightGlue, hybrid R2D2 + SIFT.
 
-Each recipe differs from the default only in its local feature and matcher. On 2 CPU cores
-one recipe on one scene takes about a minute, so ``make test`` runs the smallest scene,
-Herz-Jesus-P8, and ``RLOCS_ALL_STRECHA=1`` all three; ``benchmarks/local_features.py``
-measures all three, clean and night-like (docs/benchmarks.md). The networks run at a smaller
-``max_size`` (and R2D2 with naver's faster checkpoint) than the recipes ask, as in that
-benchmark. The feature cache is shared, so ALIKED's features serve ALIKED + LightGlue too.
+Each recipe differs from the default only in its local feature and matcher. On this test's
+2 CPU cores the networks run at a smaller ``max_size`` (and R2D2 with naver's faster
+checkpoint) than the recipes ask; ``benchmarks/local_features.py`` measures the recipes
+clean and night-like. The feature cache is shared, so ALIKED's features serve ALIKED +
+LightGlue too.
 """
 
 from __future__ import annotations
 
 import json
-import os
 
 import pytest
 
@@ -20,8 +18,7 @@ from rlocs_core.cli import main
 
 from .conftest import REPO, SHARED, strecha_scene
 
-ALL_SCENES = ["fountain-P11", "Herz-Jesus-P8", "entry-P10"]
-SCENES = ALL_SCENES if os.environ.get("RLOCS_ALL_STRECHA") == "1" else ["Herz-Jesus-P8"]
+SCENES = ["fountain-P11", "Herz-Jesus-P8", "entry-P10"]
 CPU_MAX_SIZE = 640
 R2D2_CPU = ["weights=faster2d2_WASF_N16.pt", f"max_size={CPU_MAX_SIZE}"]
 CPU_OVERRIDES = {
