@@ -80,6 +80,10 @@ class MappingSettings(_Strict):
     extraction_batch: PositiveInt = Field(
         1, description="mapping images per LocalFeature.extract_batch call: more helps a "
                        "network on a GPU; on a CPU it only costs memory")
+    descriptor_dtype: Literal["float32", "float16"] = Field(
+        "float32", description="how the map stores local descriptors: float16 halves the "
+                               "map's disk and page-cache size (see docs/benchmarks.md for its "
+                               "effect on accuracy); localization reads them as float32")
 
 
 class ClusteringSettings(_Strict):

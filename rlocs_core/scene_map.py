@@ -8,7 +8,7 @@ kapture has no slot for. See docs/data-formats.md.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, TypeVar
@@ -21,16 +21,28 @@ import numpy as np
 from rlocs_core.errors import InputError
 from rlocs_core.features import Features
 from rlocs_core.geometry import Camera, Pose
+from rlocs_core.map_features import (
+    DESCRIPTOR_DTYPES,
+    FeatureFiles,
+    MapFeatures,
+    descriptors_at,
+    feature_dimension,
+)
 from rlocs_core.outputs import MARKER, write_json, write_text
 from rlocs_core.point_attributes import DESCRIPTOR_SOURCE, TRACK_LENGTH
 from rlocs_core.sessions import RECORDS_FILE, RecordKey, read_session, trajectories_to_kapture
 
-MAP_FORMAT_VERSION = 2  # 2: cone_aperture_deg, semantic votes, descriptor_source
+# 2: cone_aperture_deg, semantic votes, descriptor_source; 3: tracks.npy, descriptor_dtype
+MAP_FORMAT_VERSION = 3
 MANIFEST = Path("rlocs") / "manifest.json"
 RECIPE_SNAPSHOT = Path("rlocs") / "recipe.yaml"
 GLOBAL_STATE = Path("rlocs") / "global_descriptor_state.npz"
 POINT_ATTRIBUTES = Path("rlocs") / "point_attributes.npz"
 KEYPOINT_SCORES = Path("rlocs") / "keypoint_scores.npz"
+# observations.txt as one binary array: kapture's parser builds a Python object per
+# observation, minutes and gigabytes for a city-scale map.
+TRACKS = Path("rlocs") / "tracks.npy"
+DESCRIPTOR_DTYPE_KEY = "descriptor_dtype"
 RECONSTRUCTION = Path("reconstruction")
 POINTS3D = RECONSTRUCTION / "points3d.txt"
 OBSERVATIONS = RECONSTRUCTION / "observations.txt"
@@ -77,31 +89,18 @@ class Tracks:
         return len(self.point)
 
 
-def descriptors_at(
-    features: Sequence[Features], image_index: np.ndarray, keypoint_index: np.ndarray
-) -> np.ndarray:
-    """(M, D) float32: descriptor ``keypoint_index[m]`` of ``features[image_index[m]]``."""
-    dimension = features[0].dimension if len(features) else 0
-    out = np.empty((len(image_index), dimension), np.float32)
-    order = np.argsort(image_index, kind="stable")
-    bounds = np.searchsorted(image_index[order], np.arange(len(features) + 1))
-    for i, image_features in enumerate(features):
-        rows = order[bounds[i] : bounds[i + 1]]
-        out[rows] = image_features.descriptors[keypoint_index[rows]]
-    return out
-
-
 @dataclass
 class SceneMap:
     """Everything localization needs; nothing here refers to the mapping images' pixels.
 
     ``point_ids[name][k]`` is the 3D point observed by keypoint k of image ``name``, or -1.
     ``point_attributes`` holds per-point arrays (observation constraints, errors), aligned
-    with ``points3d``.
+    with ``points3d``. A loaded map's ``features`` are read from its directory on access
+    (:class:`~rlocs_core.map_features.MapFeatures`).
     """
 
     images: list[MapImage]
-    features: dict[str, Features]
+    features: Mapping[str, Features]
     global_descriptors: np.ndarray
     points3d: np.ndarray
     colors: np.ndarray
@@ -128,24 +127,40 @@ class SceneMap:
         """Every observation of every point, image-major."""
         return Tracks.from_point_ids([self.point_ids[image.name] for image in self.images])
 
-    def point_descriptors(
-        self, mode: Literal["medoid", "all"] = "medoid"
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Descriptors for direct 2D-3D matching: (descriptors (M, D) float32, point (M,) int64).
+    @property
+    def descriptor_dtype(self) -> str:
+        """How the map stores its descriptors (``float32`` or ``float16``); reads are float32."""
+        return self.manifest.get(DESCRIPTOR_DTYPE_KEY, "float32")
 
-        ``medoid``: one per point (M = number of points, in point order), the track's
-        medoid descriptor (``descriptor_source``). ``all``: every track element's
-        descriptor with the point it observes, image-major.
-        """
-        features = [self.features[image.name] for image in self.images]
+    def point_sources(
+        self, mode: Literal["medoid", "all"] = "medoid"
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Where the descriptors for direct 2D-3D matching lie: (image index, keypoint index,
+        point), each (M,) int64. ``medoid``: one per point, in point order, the track's medoid
+        (``descriptor_source``). ``all``: every track element, image-major."""
         if mode == "medoid":
             source = self.point_attributes[DESCRIPTOR_SOURCE]
-            return (descriptors_at(features, source[:, 0], source[:, 1]),
+            return (source[:, 0].astype(np.int64), source[:, 1].astype(np.int64),
                     np.arange(len(source), dtype=np.int64))
         if mode == "all":
             tracks = self.tracks()
-            return descriptors_at(features, tracks.image, tracks.keypoint), tracks.point
+            return tracks.image, tracks.keypoint, tracks.point
         raise ValueError(f"point_descriptors mode must be 'medoid' or 'all', got {mode!r}")
+
+    def descriptors_at(self, image_index: np.ndarray, keypoint_index: np.ndarray) -> np.ndarray:
+        """(M, D) float32: descriptor ``keypoint_index[m]`` of image ``image_index[m]``; a
+        loaded map reads just those rows."""
+        return descriptors_at(self.features, [image.name for image in self.images],
+                              image_index, keypoint_index)
+
+    def point_descriptors(
+        self, mode: Literal["medoid", "all"] = "medoid"
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Descriptors for direct 2D-3D matching: (descriptors (M, D) float32, point (M,)
+        int64), as laid out by :meth:`point_sources`. Reads them all: localization gathers
+        the rows it needs with :meth:`descriptors_at` instead."""
+        image, keypoint, point = self.point_sources(mode)
+        return self.descriptors_at(image, keypoint), point
 
     def save(self, root: Path) -> None:
         """Write the map into the (empty) directory ``root``."""
@@ -154,6 +169,9 @@ class SceneMap:
         self._save_session(root)
         self._save_features(root)
         self._save_points(root)
+        tracks = self.tracks()
+        np.save(root / TRACKS, np.stack([tracks.point, tracks.image, tracks.keypoint], axis=1)
+                .astype(np.int32))
         np.savez(root / GLOBAL_STATE, **self.global_state)
         np.savez(root / POINT_ATTRIBUTES, **self.point_attributes)
         write_text(root / RECIPE_SNAPSHOT, self.recipe_yaml)
@@ -179,10 +197,10 @@ class SceneMap:
 
     def _save_features(self, root: Path) -> None:
         keypoints_type = self.local_feature_type
-        dimension = next(iter(self.features.values())).dimension if self.features else 0
+        dtype = np.dtype(self.descriptor_dtype)
         keypoints = kapture.Keypoints(keypoints_type, np.float32, 2)
         descriptors = kapture.Descriptors(
-            keypoints_type, np.float32, dimension, keypoints_type, "L2"
+            keypoints_type, dtype.type, feature_dimension(self.features), keypoints_type, "L2"
         )
         global_type = self.global_descriptor_type
         global_features = kapture.GlobalFeatures(
@@ -194,7 +212,7 @@ class SceneMap:
                          features.keypoints.astype(np.float32))
             _write_array(
                 kfeatures.get_descriptors_fullpath(keypoints_type, str(root), image.name),
-                features.descriptors.astype(np.float32),
+                features.descriptors.astype(dtype),
             )
             _write_array(
                 kfeatures.get_global_features_fullpath(global_type, str(root), image.name),
@@ -236,9 +254,13 @@ def _write_array(path: str, array: np.ndarray) -> None:
     kfeatures.array_to_file(path, array)
 
 
-def load_map(root: Path) -> SceneMap:
+def load_map(root: Path, features_in_memory: bool = False) -> SceneMap:
     """Read a map written by ``SceneMap.save``; a missing, cut or damaged file is an
-    ``InputError`` that names it."""
+    ``InputError`` that names it.
+
+    The local features stay on disk and are read when a stage asks for them (a city-scale
+    map fits in a few GB); ``features_in_memory`` reads them all now instead.
+    """
     root = Path(root)
     manifest = _read_manifest(root)
     _check_file_sizes(root, manifest)
@@ -250,13 +272,17 @@ def load_map(root: Path) -> SceneMap:
     if len(images) != manifest["num_images"]:
         raise _damaged(root, RECORDS_FILE, f"it lists {len(images)} images, the manifest "
                        f"{manifest['num_images']}")
-    features = _read_features(root, manifest["local_feature"]["plugin"], images)
+    features: Mapping[str, Features] = _read_features(
+        root, manifest["local_feature"]["plugin"], images)
     points = _map_file(root, POINTS3D, lambda path: np.asarray(
         kcsv.points3d_from_file(str(path)), np.float64).reshape(-1, 6))
     if len(points) != manifest["num_points"]:
         raise _damaged(root, POINTS3D, f"it holds {len(points)} points, the manifest "
                        f"{manifest['num_points']}")
     point_attributes = _map_file(root, POINT_ATTRIBUTES, _read_npz)
+    point_ids = _read_tracks(root, images, features, point_attributes, len(points))
+    if features_in_memory:
+        features = {name: features[name] for name in features}
     return SceneMap(
         images=images,
         features=features,
@@ -264,7 +290,7 @@ def load_map(root: Path) -> SceneMap:
             root, manifest["global_descriptor"]["plugin"], images),
         points3d=points[:, :3].copy(),
         colors=points[:, 3:6].astype(np.uint8),
-        point_ids=_read_observations(root, images, features, point_attributes, len(points)),
+        point_ids=point_ids,
         point_attributes=point_attributes,
         global_state=_map_file(root, GLOBAL_STATE, _read_npz),
         manifest=manifest,
@@ -347,16 +373,18 @@ def _file_sizes(root: Path) -> dict[str, int]:
     }
 
 
-def _config_dimension(root: Path, relative: Path, columns: int) -> int:
-    """The descriptor size in a kapture features config, read without kapture's ``eval``
-    of the dtype field (a map is data, and must not run code)."""
+def _feature_config(root: Path, relative: Path, columns: int,
+                    dtypes: Sequence[str] = ("float32",)) -> tuple[np.dtype, int]:
+    """The storage type and size in a kapture features config, read without kapture's
+    ``eval`` of the type field (a map is data, and must not run code)."""
 
-    def read(path: Path) -> int:
+    def read(path: Path) -> tuple[np.dtype, int]:
         with open(path) as file:
             (line,) = kcsv.table_from_file(file)
-        if len(line) != columns or line[1] != "float32" or int(line[2]) < 1:
-            raise ValueError(f"expected {columns} fields, float32 and a positive size: {line}")
-        return int(line[2])
+        if len(line) != columns or line[1] not in dtypes or int(line[2]) < 1:
+            raise ValueError(f"expected {columns} fields, one of {', '.join(dtypes)} and a "
+                             f"positive size: {line}")
+        return np.dtype(line[1]), int(line[2])
 
     return _map_file(root, relative, read)
 
@@ -365,42 +393,48 @@ def _relative(root: Path, full_path: str) -> Path:
     return Path(full_path).relative_to(root)
 
 
-def _read_features(root: Path, keypoints_type: str, images: list[MapImage]
-                   ) -> dict[str, Features]:
-    """Keypoints, descriptors and scores of every image, their counts checked to agree."""
-    if _config_dimension(root, RECONSTRUCTION / "keypoints" / keypoints_type / "keypoints.txt",
-                         3) != 2:
-        raise _damaged(root, RECONSTRUCTION / "keypoints" / keypoints_type / "keypoints.txt",
-                       "keypoints must have 2 coordinates")
-    dimension = _config_dimension(
-        root, RECONSTRUCTION / "descriptors" / keypoints_type / "descriptors.txt", 5)
+def _read_features(root: Path, keypoints_type: str, images: list[MapImage]) -> MapFeatures:
+    """The features of every image, on disk; their counts are checked to agree by size."""
+    keypoints_config = RECONSTRUCTION / "keypoints" / keypoints_type / "keypoints.txt"
+    if _feature_config(root, keypoints_config, 3)[1] != 2:
+        raise _damaged(root, keypoints_config, "keypoints must have 2 coordinates")
+    dtype, dimension = _feature_config(
+        root, RECONSTRUCTION / "descriptors" / keypoints_type / "descriptors.txt", 5,
+        DESCRIPTOR_DTYPES)
     scores = _map_file(root, KEYPOINT_SCORES, _read_npz)
-    features: dict[str, Features] = {}
+    files = {}
     for image in images:
-        keypoints_file = _relative(root, kfeatures.get_keypoints_fullpath(
-            keypoints_type, str(root), image.name))
-        descriptors_file = _relative(root, kfeatures.get_descriptors_fullpath(
-            keypoints_type, str(root), image.name))
-        keypoints = _map_file(root, keypoints_file, lambda path: kfeatures.array_from_file(
-            str(path), np.float32, 2))
-        descriptors = _map_file(root, descriptors_file, lambda path: kfeatures.array_from_file(
-            str(path), np.float32, dimension))
-        if len(descriptors) != len(keypoints):
+        keypoints_file, descriptors_file = (_relative(root, full(
+            keypoints_type, str(root), image.name)) for full in (
+            kfeatures.get_keypoints_fullpath, kfeatures.get_descriptors_fullpath))
+        count = _rows_in(root, keypoints_file, 2 * 4)
+        if _rows_in(root, descriptors_file, dimension * dtype.itemsize) != count:
             raise _disagree(root, keypoints_file, descriptors_file,
-                            f"{len(keypoints)} keypoints, {len(descriptors)} descriptors")
-        if image.name not in scores or scores[image.name].shape != (len(keypoints),):
+                            f"not as many descriptors as {count} keypoints")
+        if image.name not in scores or scores[image.name].shape != (count,):
             raise _disagree(root, keypoints_file, KEYPOINT_SCORES,
-                            f"{len(keypoints)} keypoints, not as many scores")
+                            f"{count} keypoints, not as many scores")
         # The kapture files keep no image size; the image's camera has it.
-        size = (image.camera.width, image.camera.height)
-        features[image.name] = Features(keypoints, scores[image.name], descriptors,
-                                        image_size=size)
-    return features
+        files[image.name] = FeatureFiles(root / keypoints_file, root / descriptors_file, count,
+                                         (image.camera.width, image.camera.height))
+    return MapFeatures(files, scores, dimension, dtype)
+
+
+def _rows_in(root: Path, relative: Path, row_bytes: int) -> int:
+    """The rows of ``row_bytes`` each in a binary features file, from its size."""
+    path = root / relative
+    if not path.is_file():
+        raise InputError(f"map {root}: {relative} is missing; rebuild the map with `rlocs map`")
+    size = path.stat().st_size
+    if size % row_bytes:
+        raise _damaged(root, relative, f"{size} bytes is not a whole number of "
+                       f"{row_bytes}-byte rows")
+    return size // row_bytes
 
 
 def _read_global_descriptors(root: Path, global_type: str, images: list[MapImage]
                              ) -> np.ndarray:
-    dimension = _config_dimension(
+    _, dimension = _feature_config(
         root, RECONSTRUCTION / "global_features" / global_type / "global_features.txt", 4)
     rows = [
         _map_file(root, _relative(root, kfeatures.get_global_features_fullpath(
@@ -415,27 +449,51 @@ def _read_global_descriptors(root: Path, global_type: str, images: list[MapImage
     return np.stack(rows).astype(np.float32)
 
 
-def _read_observations(
-    root: Path, images: list[MapImage], features: dict[str, Features],
+def _read_tracks(
+    root: Path, images: list[MapImage], features: MapFeatures,
     point_attributes: dict[str, np.ndarray], num_points: int,
 ) -> dict[str, np.ndarray]:
-    """``point_ids`` per image from observations.txt, every id checked to be in range."""
-    point_ids = {image.name: np.full(len(features[image.name]), -1, np.int64) for image in images}
-    observations = _map_file(root, OBSERVATIONS, lambda path: kcsv.observations_from_file(
-        str(path)))
-    count = 0
-    for point_id, keypoints_kind in observations.key_pairs():
-        for image_name, keypoint_id in observations[point_id, keypoints_kind]:
-            ids = point_ids.get(image_name)
-            if not (0 <= point_id < num_points and ids is not None and 0 <= keypoint_id < len(ids)):
-                raise _damaged(root, OBSERVATIONS, f"point {point_id} is seen by keypoint "
-                               f"{keypoint_id} of {image_name!r}, which the map does not have")
-            ids[keypoint_id] = point_id
-            count += 1
-    tracks = point_attributes.get(TRACK_LENGTH)
-    if tracks is None or tracks.shape != (num_points,):
+    """``point_ids`` per image from tracks.npy, every id checked to be in range."""
+    tracks = _map_file(root, TRACKS, lambda path: np.load(path, allow_pickle=False))
+    if tracks.ndim != 2 or tracks.shape[1] != 3 or tracks.dtype.kind != "i":
+        raise _damaged(root, TRACKS, f"an array of {tracks.dtype} {tracks.shape}, not (M, 3) "
+                       "integers")
+    point, image, keypoint = (tracks[:, column].astype(np.int64) for column in range(3))
+    counts = np.array([features.count(i.name) for i in images] + [0], np.int64)
+    in_image = (image >= 0) & (image < len(images))
+    valid = in_image & (point >= 0) & (point < num_points) & (keypoint >= 0)
+    valid[valid] &= keypoint[valid] < counts[image[valid]]
+    if not valid.all():
+        bad = int(np.flatnonzero(~valid)[0])
+        raise _damaged(root, TRACKS, f"element {bad} (point {point[bad]}, image {image[bad]}, "
+                       f"keypoint {keypoint[bad]}) is not in the map")
+    track_length = point_attributes.get(TRACK_LENGTH)
+    if track_length is None or track_length.shape != (num_points,):
         raise _damaged(root, POINT_ATTRIBUTES, f"{TRACK_LENGTH} is not one per point")
-    if count != int(tracks.sum()):  # a file cut at a line end still parses
-        raise _damaged(root, OBSERVATIONS, f"{count} observations where the tracks hold "
-                       f"{int(tracks.sum())}")
+    if len(point) != int(track_length.sum()):
+        raise _damaged(root, TRACKS, f"{len(point)} observations where the tracks hold "
+                       f"{int(track_length.sum())}")
+    _check_observations_file(root, int(np.count_nonzero(track_length)))
+    order = np.argsort(image, kind="stable")
+    bounds = np.searchsorted(image[order], np.arange(len(images) + 1))
+    point_ids = {}
+    for n, map_image in enumerate(images):
+        rows = order[bounds[n] : bounds[n + 1]]
+        point_ids[map_image.name] = np.full(counts[n], -1, np.int64)
+        point_ids[map_image.name][keypoint[rows]] = point[rows]
     return point_ids
+
+
+def _check_observations_file(root: Path, tracked_points: int) -> None:
+    """kapture's observations.txt, which rlocs writes for kapture's tools and reads from
+    tracks.npy, must hold a line per tracked point: counted, not parsed."""
+
+    def count_lines(path: Path) -> int:
+        data = path.read_bytes()
+        lines = data.count(b"\n") + (0 if data.endswith(b"\n") or not data else 1)
+        return lines - data.count(b"\n#") - data.startswith(b"#")
+
+    lines = _map_file(root, OBSERVATIONS, count_lines)
+    if lines != tracked_points:
+        raise _damaged(root, OBSERVATIONS, f"{lines} points observed where the tracks hold "
+                       f"{tracked_points}")

@@ -125,7 +125,7 @@ def test_point_attributes_name_the_medoid_by_image_and_keypoint():
 def test_a_map_stores_every_attribute_and_round_trips(small_map, tmp_path):
     scene_map = load_map(small_map)
     num_points = len(scene_map.points3d)
-    assert scene_map.manifest["format_version"] == 2
+    assert scene_map.manifest["format_version"] == 3
     assert scene_map.manifest["segmenter"] is None and not scene_map.has_semantics
     shapes = {MAX_DISTANCE: (num_points,), MEAN_DIRECTION: (num_points, 3),
               CONE_APERTURE_DEG: (num_points,), TRACK_LENGTH: (num_points,),

@@ -62,22 +62,25 @@ class CandidateMatcher:
     def __init__(self, scene_map: SceneMap, matcher: Matcher, triangulated_only: bool) -> None:
         self.map = scene_map
         self.matcher = matcher
-        # Per map image: the keypoints to match and the 3D point of each (-1: none).
-        self._targets: dict[str, tuple[Features, np.ndarray]] = {}
-        for image in scene_map.images:
-            ids = scene_map.point_ids[image.name]
-            # A loaded map keeps no image sizes; its cameras have them.
-            features = scene_map.features[image.name].with_image_size(
-                image.camera.width, image.camera.height)
-            if triangulated_only:
-                keep = np.flatnonzero(ids >= 0)
-                features, ids = features.subset(keep), ids[keep]
-            self._targets[image.name] = (features, ids)
+        self.triangulated_only = triangulated_only
+        self._cameras = {image.name: image.camera for image in scene_map.images}
+
+    def _target(self, name: str) -> tuple[Features, np.ndarray]:
+        """The map image's keypoints to match and the 3D point of each (-1: none); made per
+        candidate, so that a city-scale map's features stay on disk."""
+        ids = self.map.point_ids[name]
+        camera = self._cameras[name]
+        # A loaded map keeps no image sizes; its cameras have them.
+        features = self.map.features[name].with_image_size(camera.width, camera.height)
+        if self.triangulated_only:
+            keep = np.flatnonzero(ids >= 0)
+            features, ids = features.subset(keep), ids[keep]
+        return features, ids
 
     def match(self, query: Query, candidate: Candidate,
               filters: list[ObservationFilter]) -> None:
         """Fill the candidate's 2D-3D correspondences (after the pose-free filters)."""
-        features, ids = self._targets[candidate.name]
+        features, ids = self._target(candidate.name)
         matches = self.matcher.match(query.features, features)
         points = ids[matches.indices[:, 1]]
         triangulated = points >= 0

@@ -34,7 +34,8 @@ class RefinementOutcome:
 
 
 class Refiner:
-    """Runs Module IV for one map and recipe; the point descriptors are indexed once."""
+    """Runs Module IV for one map and recipe. Where each point's descriptors lie is indexed
+    once; the descriptors of the points selected are read per pass."""
 
     def __init__(self, scene_map: SceneMap, settings: RefinementSettings,
                  filters: list[ObservationFilter], solver: PoseSolver, min_inliers: int) -> None:
@@ -43,7 +44,8 @@ class Refiner:
         self.filters = filters
         self.solver = solver
         self.min_inliers = min_inliers
-        self.descriptors, self.point_of = scene_map.point_descriptors(settings.point_descriptors)
+        self.source_image, self.source_keypoint, self.point_of = scene_map.point_sources(
+            settings.point_descriptors)
 
     def refine(self, query: Query, start: PoseFit) -> RefinementOutcome:
         start_uncertainty = self._uncertainty(query, start)
@@ -83,7 +85,8 @@ class Refiner:
     def _match(self, query: Query, pose: Pose, rows: np.ndarray) -> Correspondences:
         """KNN of the query's descriptors against the selected descriptor rows: guided by
         the current pose when ``search_radius_px`` is set, else over all of them."""
-        descriptors, point_of = self.descriptors[rows], self.point_of[rows]
+        descriptors = self.map.descriptors_at(self.source_image[rows], self.source_keypoint[rows])
+        point_of = self.point_of[rows]
         radius = self.settings.search_radius_px
         if radius is None:
             return knn_match(query.features.descriptors, descriptors, point_of,

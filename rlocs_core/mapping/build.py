@@ -22,6 +22,7 @@ from rlocs_core.executor import Executor, Task
 from rlocs_core.features import Features, Matches
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.interfaces import GlobalDescriptor, Matcher, Segmenter
+from rlocs_core.map_features import descriptors_at
 from rlocs_core.mapping.cache import FeatureCache
 from rlocs_core.mapping.extraction import extract_features
 from rlocs_core.mapping.observation_constraints import point_attributes, sample_labels
@@ -32,7 +33,7 @@ from rlocs_core.point_attributes import SEMANTIC_LABEL, TRACK_LENGTH
 from rlocs_core.recipe import Recipe, recipe_snapshot, snapshot_to_yaml
 from rlocs_core.registry import Registry, default_registry
 from rlocs_core.retrieval import ordered_descriptors, pose_proximity_pairs, retrieval_pairs
-from rlocs_core.scene_map import MapImage, SceneMap, Tracks, descriptors_at
+from rlocs_core.scene_map import DESCRIPTOR_DTYPE_KEY, MapImage, SceneMap, Tracks
 from rlocs_core.sessions import (
     IMAGES_DIR,
     TRAJECTORIES_FILE,
@@ -284,8 +285,7 @@ def _point_attributes(
 ) -> dict[str, np.ndarray]:
     names = [image.name for image in session.images]
     tracks = Tracks.from_point_ids([points.point_ids[name] for name in names])
-    descriptors = descriptors_at([features[name] for name in names], tracks.image,
-                                 tracks.keypoint)
+    descriptors = descriptors_at(features, names, tracks.image, tracks.keypoint)
     centers = np.stack([session.poses[name].center for name in names])
     return point_attributes(points.points3d, centers, tracks, descriptors, points.errors, labels)
 
@@ -312,6 +312,7 @@ def _manifest(
         "mapping_session": str(session.root.resolve()),
         "num_images": len(session.images),
         "num_points": num_points,
+        DESCRIPTOR_DTYPE_KEY: recipe.mapping.descriptor_dtype,
         **components.identities,
         # Always present, null without a segmenter: the map then has no semantic attributes.
         "segmenter": components.identities.get("segmenter"),

@@ -1,0 +1,173 @@
+"""City-scale maps: load seconds, resident memory and seconds per query at 1k and 5k images.
+
+    .venv/bin/python benchmarks/large_map.py DATA [--sizes 1 5] [--dtypes float32 float16]
+        [--modes disk memory] [--workers 2] [--json PATH]
+
+DATA is what ``benchmarks/make_large_map.py DATA`` wrote. Each ``DATA/city-Nk`` is mapped
+once with the default recipe (``DATA/maps/city-Nk-DTYPE``, ``mapping.descriptor_dtype``
+DTYPE; the mapping's wall seconds and peak memory are kept in ``mapping.json`` beside it).
+Then every map is loaded in a fresh process per mode, ``disk`` (the default: features read
+on demand) and ``memory`` (``load_map(features_in_memory=True)``), which localizes every day
+and night query of the dataset and reports load seconds, resident memory after loading, peak
+resident memory, seconds per query and recall at the paper's thresholds. The poses of every
+mode and dtype are compared with those of float32 in memory, the reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import psutil
+from bench_common import PAPER_THRESHOLDS, pose_errors, write_results
+
+from rlocs_core.evaluation import evaluate
+from rlocs_core.localization.candidates import map_index
+from rlocs_core.localization.localizer import Localizer
+from rlocs_core.recipe import load_recipe
+from rlocs_core.recipe_catalog import resolve_recipe_path
+from rlocs_core.registry import default_registry
+from rlocs_core.scene_map import load_map
+from rlocs_core.sessions import read_session, read_trajectories
+
+RECIPE = "default"
+GIB = 2**30
+
+
+def map_dir(data: Path, size: int, dtype: str) -> Path:
+    return data / "maps" / f"city-{size}k-{dtype}"
+
+
+def build(data: Path, size: int, dtype: str, workers: int) -> dict[str, Any]:
+    """``rlocs map`` in a child process, unless the map exists: its seconds and peak memory."""
+    out = map_dir(data, size, dtype)
+    record = out.with_name(out.name + ".mapping.json")
+    if record.is_file() and (out / "rlocs" / "manifest.json").is_file():
+        return json.loads(record.read_text())
+    command = [sys.executable, "-m", "rlocs_core.cli", "map", RECIPE, "--mapping",
+               str(data / f"city-{size}k" / "mapping"), "--out", str(out), "--no-cache",
+               "--quiet", "--set", f"mapping.descriptor_dtype={dtype}",
+               "--set", f"execution.workers={workers}"]
+    print(f"mapping {size}k images, {dtype} descriptors ...", flush=True)
+    start = time.perf_counter()
+    process = subprocess.Popen(command)
+    _, status, usage = os.wait4(process.pid, 0)
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise SystemExit(f"rlocs map failed for {out}")
+    result = {"mapping_seconds": time.perf_counter() - start,
+              "mapping_peak_rss_gib": usage.ru_maxrss * 1024 / GIB,
+              "map_disk_gib": sum(p.stat().st_size for p in out.rglob("*") if p.is_file()) / GIB}
+    record.write_text(json.dumps(result, indent=2))
+    return result
+
+
+def query_sets(dataset: Path) -> list[tuple[Path, Path]]:
+    layout = json.loads((dataset / "combined.json").read_text())
+    return [(dataset / q["query"], dataset / q["ground_truth"])
+            for scene in layout["scenes"] for q in scene["queries"]]
+
+
+def measure(map_root: Path, dataset: Path, mode: str) -> dict[str, Any]:
+    """In this (fresh) process: load the map, localize every query, report."""
+    process = psutil.Process()
+    start = time.perf_counter()
+    scene_map = load_map(map_root, features_in_memory=mode == "memory")
+    recipe = load_recipe(resolve_recipe_path(Path(RECIPE)))
+    localizer = Localizer(scene_map, recipe, default_registry())
+    map_index(scene_map)  # the retrieval index is part of being ready to answer
+    load_seconds = time.perf_counter() - start
+    rss_loaded = process.memory_info().rss / GIB
+    seconds, poses, estimates, truth, names = [], {}, {}, {}, {}
+    for query_dir, ground_truth in query_sets(dataset):
+        session = read_session(query_dir, require_poses=False)
+        truth.update(read_trajectories(ground_truth))
+        for image in session.images:
+            clock = time.perf_counter()
+            result = localizer.localize_file(image)
+            seconds.append(time.perf_counter() - clock)
+            names[image.key] = image.name
+            if result.cam_from_world is not None:
+                estimates[image.key] = result.cam_from_world
+                poses[image.name] = result.cam_from_world
+    evaluation = evaluate(estimates, truth, names, PAPER_THRESHOLDS)
+    return {
+        "load_seconds": load_seconds, "rss_after_load_gib": rss_loaded,
+        "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / GIB,
+        "seconds_per_query_median": float(np.median(seconds)),
+        "seconds_per_query_mean": float(np.mean(seconds)),
+        "num_queries": len(seconds), "recall": evaluation.recall,
+        "poses": {name: [*pose.quaternion.tolist(), *pose.translation.tolist()]
+                  for name, pose in poses.items()},
+    }
+
+
+def run_child(map_root: Path, dataset: Path, mode: str) -> dict[str, Any]:
+    command = [sys.executable, __file__, "--child", str(map_root), str(dataset), mode]
+    output = subprocess.run(command, check=True, capture_output=True, text=True).stdout
+    return json.loads(output.splitlines()[-1])
+
+
+def pose_differences(run: dict[str, Any], reference: dict[str, Any]) -> dict[str, float]:
+    """The largest position and rotation difference from the reference's poses."""
+    from rlocs_core.geometry import Pose
+
+    def pose(values: list[float]) -> Pose:
+        return Pose.from_quaternion(np.array(values[:4]), np.array(values[4:]))
+
+    same = set(run["poses"]) == set(reference["poses"])
+    errors = [pose_errors(pose(run["poses"][n]), pose(reference["poses"][n]))
+              for n in set(run["poses"]) & set(reference["poses"])]
+    return {"same_queries_localized": same,
+            "max_position_difference_m": max((e[0] for e in errors), default=0.0),
+            "max_rotation_difference_deg": max((e[1] for e in errors), default=0.0)}
+
+
+def print_table(rows: list[dict[str, Any]]) -> None:
+    header = (f"{'map':<18}{'mode':<8}{'load s':>8}{'RSS GiB':>9}{'peak GiB':>9}{'s/query':>9}"
+              f"{'recall (0.25m,2°)/(0.5m,5°)/(5m,10°)':>38}{'max Δ m':>10}")
+    print(header)
+    for row in rows:
+        recall = "/".join(f"{r:.0f}" for r in row["recall"])
+        print(f"{row['map']:<18}{row['mode']:<8}{row['load_seconds']:>8.1f}"
+              f"{row['rss_after_load_gib']:>9.2f}{row['peak_rss_gib']:>9.2f}"
+              f"{row['seconds_per_query_median']:>9.2f}{recall:>38}"
+              f"{row['max_position_difference_m']:>10.2g}")
+
+
+def main() -> None:
+    if sys.argv[1:2] == ["--child"]:
+        print(json.dumps(measure(Path(sys.argv[2]), Path(sys.argv[3]), sys.argv[4])))
+        return
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("data", type=Path, help="what make_large_map.py wrote")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 5])
+    parser.add_argument("--dtypes", nargs="+", default=["float32", "float16"])
+    parser.add_argument("--modes", nargs="+", default=["disk", "memory"])
+    parser.add_argument("--workers", type=int, default=2, help="mapping threads")
+    parser.add_argument("--json", type=Path, default=Path("benchmarks/results/large_map.json"))
+    args = parser.parse_args()
+    rows = []
+    for size in args.sizes:
+        dataset = args.data / f"city-{size}k"
+        mapping = {dtype: build(args.data, size, dtype, args.workers) for dtype in args.dtypes}
+        runs = {(dtype, mode): run_child(map_dir(args.data, size, dtype), dataset, mode)
+                for dtype in args.dtypes for mode in args.modes}
+        reference = runs.get(("float32", "memory")) or next(iter(runs.values()))
+        for (dtype, mode), run in runs.items():
+            rows.append({"map": f"{size}k {dtype}", "size_k": size, "dtype": dtype,
+                         "mode": mode, **mapping[dtype], **pose_differences(run, reference),
+                         **{k: v for k, v in run.items() if k != "poses"}})
+    print_table(rows)
+    write_results(args.json, {"recipe": RECIPE, "rows": rows})
+
+
+if __name__ == "__main__":
+    main()
