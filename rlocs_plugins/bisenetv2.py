@@ -13,12 +13,13 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field
 
+from rlocs_core.devices import choose_device
 from rlocs_core.errors import InputError
 from rlocs_core.interfaces import Segmenter
 from rlocs_core.segmentation.bisenetv2 import load_network, predict_labels
 from rlocs_core.segmentation.bisenetv2.checkpoint import TRAIN_HINT
-from rlocs_plugins.learned import choose_device, deterministic_inference, resize_to_max_size
-from rlocs_plugins.weights import file_sha256
+from rlocs_core.weights import file_sha256
+from rlocs_plugins.learned import deterministic_inference, resize_to_max_size
 
 #: the files a training output directory holds, in the order they are preferred
 CHECKPOINT_NAMES = ("model.pt", "checkpoint.pt")

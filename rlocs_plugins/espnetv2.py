@@ -31,12 +31,12 @@ from rlocs_core.errors import InputError
 from rlocs_core.interfaces import Segmenter
 from rlocs_core.segmentation.labels import CITYSCAPES_TRAIN_NAMES, train_id_lookup
 from rlocs_core.segmentation.resizing import fit_max_size, resize_image, resize_labels
+from rlocs_core.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
 from rlocs_plugins.learned import (
     TorchNetworkPlugin,
     TorchPluginParams,
     deterministic_inference,
 )
-from rlocs_plugins.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
 
 _ZOO = ("https://github.com/sacmehta/EdgeNets/raw/master/model/segmentation/model_zoo/"
         "espnetv2/")

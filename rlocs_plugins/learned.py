@@ -21,10 +21,11 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field
 
-from rlocs_core.errors import InputError, PluginError
+from rlocs_core.devices import choose_device
+from rlocs_core.errors import InputError
 from rlocs_core.features import Features
 from rlocs_core.interfaces import LocalFeature
-from rlocs_plugins.weights import WeightsFile, file_sha256, resolve_weights
+from rlocs_core.weights import WeightsFile, file_sha256, resolve_weights
 
 
 class TorchPluginParams(BaseModel):
@@ -57,16 +58,6 @@ class Detections:
     keypoints: torch.Tensor
     scores: torch.Tensor
     descriptors: torch.Tensor
-
-
-def choose_device(choice: str) -> torch.device:
-    """``auto`` is CUDA when torch sees a GPU, else CPU; ``cuda`` without one is an error."""
-    if choice == "cuda" and not torch.cuda.is_available():
-        raise PluginError("device: cuda was asked for, but torch sees no CUDA GPU; use "
-                          "device: auto or cpu")
-    if choice == "auto":
-        choice = "cuda" if torch.cuda.is_available() else "cpu"
-    return torch.device(choice)
 
 
 def resize_to_max_size(image: np.ndarray, max_size: int | None) -> tuple[np.ndarray, np.ndarray]:

@@ -19,8 +19,8 @@ from pydantic import BaseModel, Field
 
 from rlocs_core.features import Features, Matches
 from rlocs_core.interfaces import Matcher
+from rlocs_core.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
 from rlocs_plugins.learned import TorchNetworkPlugin, TorchPluginParams, deterministic_inference
-from rlocs_plugins.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
 
 LIGHTGLUE_ALIKED_WEIGHTS = (
     # kornia caches the same bytes in the torch hub cache as aliked_lightglue_v0-1_arxiv-pth.

@@ -29,16 +29,17 @@ from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 from torchvision.models.vgg import cfgs, make_layers
 
+from rlocs_core.devices import choose_device
 from rlocs_core.errors import InputError
 from rlocs_core.interfaces import GlobalDescriptor
-from rlocs_plugins.learned import choose_device, deterministic_inference, resize_to_max_size
-from rlocs_plugins.weights import (
+from rlocs_core.weights import (
     WeightsFile,
     file_sha256,
     load_checkpoint,
     load_state_dict_strictly,
     resolve_weights,
 )
+from rlocs_plugins.learned import deterministic_inference, resize_to_max_size
 
 ENCODER_DIM = 512
 DEFAULT_CHECKPOINT = "pittsburgh_WPCA4096.pth.tar"
@@ -150,7 +151,7 @@ class NetVLAD(GlobalDescriptor):
 
 
 def resolve_netvlad_checkpoint(spec: str) -> Path:
-    """The checkpoint ``spec`` names (rlocs_plugins/weights.py search order), or an
+    """The checkpoint ``spec`` names (rlocs_core/weights.py search order), or an
     ``InputError`` saying which file is needed and where it is published."""
     try:
         return resolve_weights(spec, (), _DEFAULT)

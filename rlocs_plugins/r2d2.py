@@ -22,13 +22,13 @@ from pydantic import Field
 from torch import nn
 
 from rlocs_core.errors import InputError
-from rlocs_plugins.learned import Detections, LearnedFeatureParams, TorchLocalFeature
-from rlocs_plugins.weights import (
+from rlocs_core.weights import (
     WeightsFile,
     load_checkpoint,
     load_state_dict_strictly,
     official_by_content,
 )
+from rlocs_plugins.learned import Detections, LearnedFeatureParams, TorchLocalFeature
 
 _NAVER = "https://github.com/naver/r2d2/raw/master/models/"
 _LICENCE = "CC BY-NC-SA 3.0, non-commercial use only"

@@ -20,18 +20,18 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field
 from torch.nn import functional
 
+from rlocs_core.devices import choose_device
 from rlocs_core.errors import InputError
 from rlocs_core.interfaces import GlobalDescriptor
 from rlocs_core.retrieval_training.network import ResNetGeM, load_network
+from rlocs_core.weights import WeightsFile, file_sha256, resolve_weights
 from rlocs_plugins.image_ops import l2_normalise
 from rlocs_plugins.learned import (
     _groups_by_shape,
     _to_tensor,
-    choose_device,
     deterministic_inference,
     resize_to_max_size,
 )
-from rlocs_plugins.weights import WeightsFile, file_sha256, resolve_weights
 
 #: the file `rlocs train retrieval` writes; searched for like any weights file
 CHECKPOINT_NAME = "resnet_gem.pt"
@@ -223,7 +223,7 @@ def learn_pca_whitening(descriptors: np.ndarray, max_dim: int | None = None
 
 def resolve_checkpoint(spec: str) -> Path:
     """The ResNet-GeM checkpoint ``spec`` names (weights search order of
-    rlocs_plugins/weights.py); ``InputError`` saying how to make one when there is none."""
+    rlocs_core/weights.py); ``InputError`` saying how to make one when there is none."""
     given = Path(spec).expanduser()
     try:
         if given.is_dir():

@@ -21,8 +21,8 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import nn
 
+from rlocs_core.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
 from rlocs_plugins.learned import Detections, LearnedFeatureParams, TorchLocalFeature
-from rlocs_plugins.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
 
 SUPERPOINT_WEIGHTS = (
     WeightsFile(

@@ -12,21 +12,21 @@ import torch
 from torch import nn
 
 from rlocs_core.components import Components
+from rlocs_core.devices import choose_device
 from rlocs_core.errors import InputError, PluginError
 from rlocs_core.recipe import load_recipe
 from rlocs_core.testing import ContractError, check_local_feature, textured_image
+from rlocs_core.weights import WeightsFile, resolve_weights
 from rlocs_plugins.kornia_features import Aliked, Disk
 from rlocs_plugins.learned import (
     Detections,
     LearnedFeatureParams,
     TorchLocalFeature,
-    choose_device,
     network_to_colmap,
     resize_to_max_size,
 )
 from rlocs_plugins.r2d2 import R2D2, R2D2Params, load_r2d2, network_from_constructor
 from rlocs_plugins.superpoint import SuperPoint, SuperPointNet, SuperPointParams
-from rlocs_plugins.weights import WeightsFile, resolve_weights
 from tests.conftest import REPO, SHARED
 
 WEIGHTS = SHARED / "weights"

@@ -29,7 +29,7 @@ from rlocs_core.retrieval_training.data import (
 )
 from rlocs_core.retrieval_training.losses import ArcFaceHead
 from rlocs_core.retrieval_training.training import STATE_FILE, TrainingConfig, train
-from rlocs_plugins.weights import load_checkpoint
+from rlocs_core.weights import load_checkpoint
 
 from .conftest import REPO, strecha_scene
 

@@ -27,6 +27,7 @@ import torchvision
 from tqdm import tqdm
 
 from rlocs_core import __version__
+from rlocs_core.devices import choose_device
 from rlocs_core.errors import InputError
 from rlocs_core.outputs import MARKER, MARKER_TEXT, check_output_directory, write_json
 from rlocs_core.retrieval_training.data import Augmentation, ImageStore, TrainingSet, batch_tensor
@@ -37,8 +38,7 @@ from rlocs_core.retrieval_training.network import (
     atomic_torch_save,
     save_network,
 )
-from rlocs_plugins.learned import choose_device
-from rlocs_plugins.weights import load_checkpoint
+from rlocs_core.weights import load_checkpoint
 
 STATE_FILE = "training_state.pt"
 WEIGHTS_FILE = "resnet_gem.pt"

@@ -281,7 +281,7 @@ def train_segmenter(data: Sequence[Path], out: Path, config: TrainingConfig,
     """Train on the samples of every ``data`` directory into ``out`` (resuming a run found
     there) and return the path of the final ``model.pt``. ``on_iteration(iteration, loss)``
     is called after every step and after its checkpoint, if one is due."""
-    from rlocs_plugins.learned import choose_device  # one device rule for every network
+    from rlocs_core.devices import choose_device
 
     samples = [sample for root in data for sample in find_samples(Path(root), config.split)]
     out = prepare_output(Path(out), [Path(root) for root in data])

@@ -154,28 +154,32 @@ def _shop(
     dx0 = x0 if door_left else x1 - door_w
     wx0, wx1 = (x0 + door_w + 0.2 * m, x1) if door_left else (x0, x1 - door_w - 0.2 * m)
     frame = pt.pick(rng, pt.FRAMES, 0.03)
-    # Door: dark panelled leaf in a frame.
-    img[pt.region(img, base_row - 2.3 * m, base_row, dx0, dx0 + door_w)] = frame
+    _shop_door(rng, img, frame, dx0, dx0 + door_w, base_row, m)
+    wy0 = base_row - 2.7 * m
+    if _shop_window(rng, img, emission, frame, (wy0, base_row - 0.5 * m, wx0, wx1), m):
+        _shop_sign(rng, img, emission, wy0, wx0, wx1, m)
+
+
+def _shop_door(rng: np.random.Generator, img: np.ndarray, frame: np.ndarray, dx0: float,
+               dx1: float, base_row: float, m: float) -> None:
+    """A dark panelled leaf in a frame."""
+    img[pt.region(img, base_row - 2.3 * m, base_row, dx0, dx1)] = frame
     leaf = pt.pick(rng, ((0.25, 0.15, 0.1), (0.12, 0.12, 0.14), (0.3, 0.32, 0.3)), 0.03)
-    img[pt.region(img, base_row - 2.2 * m, base_row, dx0 + 0.08 * m, dx0 + door_w - 0.08 * m)] = (
-        leaf
-    )
+    img[pt.region(img, base_row - 2.2 * m, base_row, dx0 + 0.08 * m, dx1 - 0.08 * m)] = leaf
     for py in (-2.05, -1.1):
-        img[
-            pt.region(
-                img,
-                base_row + py * m,
-                base_row + (py + 0.8) * m,
-                dx0 + 0.2 * m,
-                dx0 + door_w - 0.2 * m,
-            )
-        ] = leaf * 1.4
-    # Display window with goods on shelves.
-    wy0, wy1 = base_row - 2.7 * m, base_row - 0.5 * m
+        panel = pt.region(img, base_row + py * m, base_row + (py + 0.8) * m, dx0 + 0.2 * m,
+                          dx1 - 0.2 * m)
+        img[panel] = leaf * 1.4
+
+
+def _shop_window(rng: np.random.Generator, img: np.ndarray, emission: np.ndarray,
+                 frame: np.ndarray, box: tuple[float, float, float, float], m: float) -> bool:
+    """A display window with goods on shelves, lit or not; False where it has no glass."""
+    wy0, wy1, wx0, wx1 = box
     img[pt.region(img, wy0, wy1, wx0, wx1)] = frame
     gy, gx = pt.region(img, wy0 + 0.08 * m, wy1 - 0.08 * m, wx0 + 0.08 * m, wx1 - 0.08 * m)
     if gy.stop <= gy.start or gx.stop <= gx.start:
-        return
+        return False
     pane, _ = _glass(rng, gy.stop - gy.start, gx.stop - gx.start, m)
     pane = np.ascontiguousarray(pane)
     ph, pw = pane.shape[:2]
@@ -188,8 +192,14 @@ def _shop(
     img[gy, gx] = pane
     if rng.random() < 0.75:
         emission[gy, gx] = rng.uniform(0.7, 1.0)
+    return True
+
+
+def _shop_sign(rng: np.random.Generator, img: np.ndarray, emission: np.ndarray, wy0: float,
+               wx0: float, wx1: float, m: float) -> None:
+    """An optional striped awning over the window, and a lettered sign above both."""
     top = wy0
-    if rng.random() < 0.35:  # awning stripes
+    if rng.random() < 0.35:
         awning = pt.region(img, wy0 - 0.45 * m, wy0, wx0 - 0.1 * m, wx1 + 0.1 * m)
         cols = np.arange(awning[1].start, awning[1].stop)[None, :, None]
         a, b = pt.pick(rng, pt.PAINT), pt.pick(rng, pt.FABRICS)

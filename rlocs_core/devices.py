@@ -1,0 +1,17 @@
+"""The one rule by which every network of rlocs (plugins and training) picks its device."""
+
+from __future__ import annotations
+
+import torch
+
+from rlocs_core.errors import PluginError
+
+
+def choose_device(choice: str) -> torch.device:
+    """``auto`` is CUDA when torch sees a GPU, else CPU; ``cuda`` without one is an error."""
+    if choice == "cuda" and not torch.cuda.is_available():
+        raise PluginError("device: cuda was asked for, but torch sees no CUDA GPU; use "
+                          "device: auto or cpu")
+    if choice == "auto":
+        choice = "cuda" if torch.cuda.is_available() else "cpu"
+    return torch.device(choice)
