@@ -1,7 +1,7 @@
 """City-scale maps: load seconds, resident memory and seconds per query at 1k and 5k images.
 
     .venv/bin/python benchmarks/large_map.py DATA [--sizes 1 5] [--dtypes float32 float16]
-        [--modes disk memory] [--workers 2] [--json PATH]
+        [--modes disk memory] [--workers 2] [--set KEY=VALUE ...] [--json PATH]
 
 DATA is what ``benchmarks/make_large_map.py DATA`` wrote. Each ``DATA/city-Nk`` is mapped
 once with the default recipe (``DATA/maps/city-Nk-DTYPE``, ``mapping.descriptor_dtype``
@@ -10,7 +10,8 @@ Then every map is loaded in a fresh process per mode, ``disk`` (the default: fea
 on demand) and ``memory`` (``load_map(features_in_memory=True)``), which localizes every day
 and night query of the dataset and reports load seconds, resident memory after loading, peak
 resident memory, seconds per query and recall at the paper's thresholds. The poses of every
-mode and dtype are compared with those of float32 in memory, the reference.
+mode and dtype are compared with those of float32 in memory, the reference. ``--set``
+overrides the localizing recipe (e.g. ``localization.retrieval_top_k=20``), not the maps.
 """
 
 from __future__ import annotations
@@ -75,12 +76,12 @@ def query_sets(dataset: Path) -> list[tuple[Path, Path]]:
             for scene in layout["scenes"] for q in scene["queries"]]
 
 
-def measure(map_root: Path, dataset: Path, mode: str) -> dict[str, Any]:
+def measure(map_root: Path, dataset: Path, mode: str, overrides: list[str]) -> dict[str, Any]:
     """In this (fresh) process: load the map, localize every query, report."""
     process = psutil.Process()
     start = time.perf_counter()
     scene_map = load_map(map_root, features_in_memory=mode == "memory")
-    recipe = load_recipe(resolve_recipe_path(Path(RECIPE)))
+    recipe = load_recipe(resolve_recipe_path(Path(RECIPE)), overrides)
     localizer = Localizer(scene_map, recipe, default_registry())
     map_index(scene_map)  # the retrieval index is part of being ready to answer
     load_seconds = time.perf_counter() - start
@@ -109,8 +110,9 @@ def measure(map_root: Path, dataset: Path, mode: str) -> dict[str, Any]:
     }
 
 
-def run_child(map_root: Path, dataset: Path, mode: str) -> dict[str, Any]:
-    command = [sys.executable, __file__, "--child", str(map_root), str(dataset), mode]
+def run_child(map_root: Path, dataset: Path, mode: str, overrides: list[str]) -> dict[str, Any]:
+    command = [sys.executable, __file__, "--child", str(map_root), str(dataset), mode,
+               *overrides]
     output = subprocess.run(command, check=True, capture_output=True, text=True).stdout
     return json.loads(output.splitlines()[-1])
 
@@ -144,7 +146,8 @@ def print_table(rows: list[dict[str, Any]]) -> None:
 
 def main() -> None:
     if sys.argv[1:2] == ["--child"]:
-        print(json.dumps(measure(Path(sys.argv[2]), Path(sys.argv[3]), sys.argv[4])))
+        print(json.dumps(measure(Path(sys.argv[2]), Path(sys.argv[3]), sys.argv[4],
+                                 sys.argv[5:])))
         return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("data", type=Path, help="what make_large_map.py wrote")
@@ -152,13 +155,16 @@ def main() -> None:
     parser.add_argument("--dtypes", nargs="+", default=["float32", "float16"])
     parser.add_argument("--modes", nargs="+", default=["disk", "memory"])
     parser.add_argument("--workers", type=int, default=2, help="mapping threads")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="KEY=VALUE", help="override a value of the localizing recipe")
     parser.add_argument("--json", type=Path, default=Path("benchmarks/results/large_map.json"))
     args = parser.parse_args()
     rows = []
     for size in args.sizes:
         dataset = args.data / f"city-{size}k"
         mapping = {dtype: build(args.data, size, dtype, args.workers) for dtype in args.dtypes}
-        runs = {(dtype, mode): run_child(map_dir(args.data, size, dtype), dataset, mode)
+        runs = {(dtype, mode): run_child(map_dir(args.data, size, dtype), dataset, mode,
+                                         args.overrides)
                 for dtype in args.dtypes for mode in args.modes}
         reference = runs.get(("float32", "memory")) or next(iter(runs.values()))
         for (dtype, mode), run in runs.items():
@@ -166,7 +172,7 @@ def main() -> None:
                          "mode": mode, **mapping[dtype], **pose_differences(run, reference),
                          **{k: v for k, v in run.items() if k != "poses"}})
     print_table(rows)
-    write_results(args.json, {"recipe": RECIPE, "rows": rows})
+    write_results(args.json, {"recipe": RECIPE, "overrides": args.overrides, "rows": rows})
 
 
 if __name__ == "__main__":
