@@ -112,10 +112,11 @@ def summary(runs: list[RecipeRun]) -> list[dict[str, object]]:
 def print_summary(rows: list[dict[str, object]]) -> None:
     print("\nall scenes: queries within (0.25 m, 2°), % within it and within (0.05 m, 0.5°), "
           "mean seconds per query")
-    print(f"{'recipe':<14}{'condition':<10}{'n':>4}{'within':>8}{'%':>8}{'% fine':>8}"
+    width = max([14, *(len(str(row["recipe"])) + 2 for row in rows)])
+    print(f"{'recipe':<{width}}{'condition':<10}{'n':>4}{'within':>8}{'%':>8}{'% fine':>8}"
           f"{'s/query':>10}")
     for row in rows:
-        print(f"{row['recipe']:<14}{row['condition']:<10}{row['queries']:>4}"
+        print(f"{row['recipe']:<{width}}{row['condition']:<10}{row['queries']:>4}"
               f"{row['within_0.25m_2deg']:>8}{row['recall']:>8.1f}"
               f"{row['recall_0.05m_0.5deg']:>8.1f}{row['seconds_per_query']:>10.3f}")
 
