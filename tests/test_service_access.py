@@ -80,10 +80,29 @@ def test_a_stalled_upload_gets_408_and_gives_its_place_back(small_map):
             connection.sendall(b"POST /v1/localize HTTP/1.1\r\nHost: rlocs\r\n"
                                b"Content-Type: multipart/form-data; boundary=b\r\n"
                                b"Content-Length: 100000\r\n\r\n--b\r\n")  # then nothing
-            answer = connection.recv(65536).decode()
+            answer = _read_response(connection)
         assert answer.startswith("HTTP/1.1 408"), answer
         assert '"error":"timeout"' in answer
         assert httpx.get(f"{url}/v1/health").json()["admitted"] == 0
+
+
+def _read_response(connection: socket.socket) -> str:
+    """A whole HTTP response: its head and body may come in separate segments."""
+    data = b""
+    while b"\r\n\r\n" not in data or len(data.partition(b"\r\n\r\n")[2]) < _length(data):
+        chunk = connection.recv(65536)
+        if not chunk:  # the server closed the connection
+            break
+        data += chunk
+    return data.decode()
+
+
+def _length(data: bytes) -> int:
+    for line in data.partition(b"\r\n\r\n")[0].split(b"\r\n"):
+        name, _, value = line.partition(b":")
+        if name.strip().lower() == b"content-length":
+            return int(value)
+    return 0
 
 
 @pytest.fixture(scope="module")
