@@ -37,9 +37,9 @@ from bench_common import (
 )
 from make_distractor_map import scene_parts
 
+from rlocs_core.config.recipe import Recipe
 from rlocs_core.datasets import CombinedDataset, combine_scenes
 from rlocs_core.datasets.night import NIGHT_PRESETS, make_night_session
-from rlocs_core.recipe import Recipe
 from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
 
 STAGES = ["extraction", "retrieval", "matching", "pose", "refinement", "total"]

@@ -18,17 +18,17 @@ from pathlib import Path
 import numpy as np
 from bench_common import STRECHA, STRECHA_SCENES, QuerySet, load_recipes, truth_by_name
 
-from rlocs_core.components import Components
 from rlocs_core.datasets.night import NightSettings, make_night_session
-from rlocs_core.images import read_image
+from rlocs_core.io.images import read_image
+from rlocs_core.io.sessions import read_session
 from rlocs_core.localization.filtering import in_view, select_points
 from rlocs_core.localization.knn import knn_match
 from rlocs_core.localization.query import Query
 from rlocs_core.mapping import build_map
 from rlocs_core.mapping.observation_constraints import sample_labels
-from rlocs_core.registry import default_registry
-from rlocs_core.scene_map import SceneMap, load_map
-from rlocs_core.sessions import read_session
+from rlocs_core.maps.scene_map import SceneMap, load_map
+from rlocs_core.registry.components import Components
+from rlocs_core.registry.discovery import default_registry
 from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
 
 TRUE_INLIER_PX = 4.0

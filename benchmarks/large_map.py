@@ -30,14 +30,14 @@ import numpy as np
 import psutil
 from bench_common import PAPER_THRESHOLDS, pose_errors, write_results
 
-from rlocs_core.evaluation import evaluate
+from rlocs_core.config.catalog import resolve_recipe_path
+from rlocs_core.config.recipe import load_recipe
+from rlocs_core.evaluation.recall import evaluate
+from rlocs_core.io.sessions import read_session, read_trajectories
 from rlocs_core.localization.candidates import map_index
 from rlocs_core.localization.localizer import Localizer
-from rlocs_core.recipe import load_recipe
-from rlocs_core.recipe_catalog import resolve_recipe_path
-from rlocs_core.registry import default_registry
-from rlocs_core.scene_map import load_map
-from rlocs_core.sessions import read_session, read_trajectories
+from rlocs_core.maps.scene_map import load_map
+from rlocs_core.registry.discovery import default_registry
 
 RECIPE = "default"
 GIB = 2**30
@@ -53,7 +53,7 @@ def build(data: Path, size: int, dtype: str, workers: int) -> dict[str, Any]:
     record = out.with_name(out.name + ".mapping.json")
     if record.is_file() and (out / "rlocs" / "manifest.json").is_file():
         return json.loads(record.read_text())
-    command = [sys.executable, "-m", "rlocs_core.cli", "map", RECIPE, "--mapping",
+    command = [sys.executable, "-m", "rlocs_core.cli.main", "map", RECIPE, "--mapping",
                str(data / f"city-{size}k" / "mapping"), "--out", str(out), "--no-cache",
                "--quiet", "--set", f"mapping.descriptor_dtype={dtype}",
                "--set", f"execution.workers={workers}"]

@@ -45,7 +45,7 @@ import psutil
 
 from rlocs_core import __version__
 from rlocs_core.geometry import Pose, position_error, rotation_error_deg
-from rlocs_core.sessions import SessionImage, read_session, read_trajectories
+from rlocs_core.io.sessions import SessionImage, read_session, read_trajectories
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"

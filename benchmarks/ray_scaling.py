@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 from bench_common import REPO, write_results
 
+from rlocs_core.config.recipe import load_recipe
 from rlocs_core.mapping import build_map
-from rlocs_core.recipe import load_recipe
 from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
 
 STAGES = ("extraction", "global_descriptors", "matching", "triangulation")
@@ -44,7 +44,7 @@ def parse_args() -> argparse.Namespace:
 def start_ray(workers: int) -> float:
     """Seconds to start the local cluster (token authentication off: a throwaway cluster)."""
     os.environ.setdefault("RAY_AUTH_MODE", "disabled")
-    from rlocs_core.ray_backend import connect
+    from rlocs_core.execution.ray_backend import connect
 
     start = time.perf_counter()
     connect(None, workers)

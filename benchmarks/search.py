@@ -1,4 +1,4 @@
-"""Global-descriptor search (rlocs_core.search): exact IndexFlatIP against IndexIVFFlat.
+"""Global-descriptor search (rlocs_core.retrieval.search): exact IndexFlatIP against IndexIVFFlat.
 
 Random unit database vectors (dimension 512); each query is a noisy copy of one database
 vector (cosine about 0.8 with it), as a revisit of a mapped place. Per database size and
@@ -20,7 +20,7 @@ import faiss
 import numpy as np
 from bench_common import write_results
 
-from rlocs_core.search import SearchIndex, SearchSettings
+from rlocs_core.retrieval.search import SearchIndex, SearchSettings
 
 RESULTS = Path(__file__).resolve().parent / "results" / "search.json"
 KS = (1, 5, 10)

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from bench_common import REPO, STRECHA, STRECHA_SCENES, write_results
 
-from rlocs_core.images import read_image
+from rlocs_core.io.images import read_image
 from rlocs_core.segmentation.evaluate import (
     Candidate,
     build_segmenter,

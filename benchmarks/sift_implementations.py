@@ -22,9 +22,9 @@ import numpy as np
 import pycolmap
 
 from rlocs_core.features import Features, Matches
-from rlocs_core.images import read_image
+from rlocs_core.io.images import read_image
+from rlocs_core.io.sessions import read_session
 from rlocs_core.mapping.two_view import sampson_distances_px
-from rlocs_core.sessions import read_session
 from rlocs_plugins.image_ops import root_sift, to_grey
 from rlocs_plugins.mnn_matcher import MutualNearestNeighbourMatcher
 from rlocs_plugins.sift import OpenCVSift, SiftParams

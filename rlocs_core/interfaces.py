@@ -36,7 +36,7 @@ class Plugin(ABC):
 
     def weights_identity(self) -> str | None:
         """What identifies the weights this instance loaded (e.g. a digest of the file:
-        ``rlocs_core.digests.file_digest``), or None for a plugin without weights. Cached
+        ``rlocs_core.registry.digests.file_digest``), or None for a plugin without weights. Cached
         results are keyed by it, so new weights never meet features of the old ones."""
         return None
 

@@ -13,12 +13,12 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field
 
-from rlocs_core.devices import choose_device
 from rlocs_core.errors import InputError
 from rlocs_core.interfaces import Segmenter
+from rlocs_core.registry.devices import choose_device
+from rlocs_core.registry.weights import file_sha256
 from rlocs_core.segmentation.bisenetv2 import load_network, predict_labels
 from rlocs_core.segmentation.bisenetv2.checkpoint import TRAIN_HINT
-from rlocs_core.weights import file_sha256
 from rlocs_plugins.learned import deterministic_inference, resize_to_max_size
 
 #: the files a training output directory holds, in the order they are preferred

@@ -25,9 +25,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from rlocs_core.errors import InputError, PluginError
 from rlocs_core.interfaces import Segmenter
+from rlocs_core.registry.weights import WeightsFile, file_sha256, resolve_weights
 from rlocs_core.segmentation.labels import CITYSCAPES_TRAIN_NAMES, IGNORE_ID, train_id_lookup
 from rlocs_core.segmentation.resizing import resize_image, resize_labels
-from rlocs_core.weights import WeightsFile, file_sha256, resolve_weights
 
 DEEPLAB_EDGETPU_WEIGHTS = (
     WeightsFile("deeplab_mobilenet_edgetpu_slim_cityscapes_quant.tflite", "deeplab_edgetpu",

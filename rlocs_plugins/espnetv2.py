@@ -29,9 +29,9 @@ from torch import nn
 
 from rlocs_core.errors import InputError
 from rlocs_core.interfaces import Segmenter
+from rlocs_core.registry.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
 from rlocs_core.segmentation.labels import CITYSCAPES_TRAIN_NAMES, train_id_lookup
 from rlocs_core.segmentation.resizing import fit_max_size, resize_image, resize_labels
-from rlocs_core.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
 from rlocs_plugins.learned import (
     TorchNetworkPlugin,
     TorchPluginParams,

@@ -47,7 +47,7 @@ class Part(BaseModel):
 def _resolve_parts(kind: str, parts: list[Part]) -> list[Part]:
     """Each part's plugin looked up and its params validated and completed, so identities
     and cache keys hold every value; a nested hybrid is refused."""
-    from rlocs_core.registry import default_registry
+    from rlocs_core.registry.discovery import default_registry
 
     registry = default_registry()
     resolved = []
@@ -136,7 +136,7 @@ class HybridFeatureLayout:
 
 def _parts_identity(plugins: list[Any]) -> str:
     """The parts' plugins, versions, sources and weights, for the hybrid's cache key."""
-    from rlocs_core.registry import default_registry
+    from rlocs_core.registry.discovery import default_registry
 
     registry = default_registry()
     return json.dumps([{
@@ -148,7 +148,7 @@ def _parts_identity(plugins: list[Any]) -> str:
 
 
 def _build_parts(kind: str, parts: list[Part], key: str) -> list[Any]:
-    from rlocs_core.registry import default_registry
+    from rlocs_core.registry.discovery import default_registry
 
     registry = default_registry()
     return [registry.create(kind, part.plugin, part.params, f"{key}[{index}].params")
@@ -213,7 +213,7 @@ class HybridMatcher(Matcher):
                         params: dict[str, Any]) -> str | None:
         """Why these matchers cannot match the hybrid's features, or None: one matcher per
         feature, each accepting its feature."""
-        from rlocs_core.registry import default_registry
+        from rlocs_core.registry.discovery import default_registry
 
         mismatch = super().recipe_mismatch(feature_plugin, feature_params, params)
         if mismatch is not None:

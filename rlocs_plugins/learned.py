@@ -21,11 +21,11 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field
 
-from rlocs_core.devices import choose_device
 from rlocs_core.errors import InputError
 from rlocs_core.features import Features
 from rlocs_core.interfaces import LocalFeature
-from rlocs_core.weights import WeightsFile, file_sha256, resolve_weights
+from rlocs_core.registry.devices import choose_device
+from rlocs_core.registry.weights import WeightsFile, file_sha256, resolve_weights
 
 
 class TorchPluginParams(BaseModel):

@@ -19,7 +19,7 @@ from pydantic import BaseModel, Field
 
 from rlocs_core.features import Features, Matches
 from rlocs_core.interfaces import Matcher
-from rlocs_core.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
+from rlocs_core.registry.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
 from rlocs_plugins.learned import TorchNetworkPlugin, TorchPluginParams, deterministic_inference
 
 LIGHTGLUE_ALIKED_WEIGHTS = (

@@ -29,10 +29,10 @@ from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 from torchvision.models.vgg import cfgs, make_layers
 
-from rlocs_core.devices import choose_device
 from rlocs_core.errors import InputError
 from rlocs_core.interfaces import GlobalDescriptor
-from rlocs_core.weights import (
+from rlocs_core.registry.devices import choose_device
+from rlocs_core.registry.weights import (
     WeightsFile,
     file_sha256,
     load_checkpoint,
@@ -151,7 +151,7 @@ class NetVLAD(GlobalDescriptor):
 
 
 def resolve_netvlad_checkpoint(spec: str) -> Path:
-    """The checkpoint ``spec`` names (rlocs_core/weights.py search order), or an
+    """The checkpoint ``spec`` names (rlocs_core/registry/weights.py search order), or an
     ``InputError`` saying which file is needed and where it is published."""
     try:
         return resolve_weights(spec, (), _DEFAULT)

@@ -22,7 +22,7 @@ from pydantic import Field
 from torch import nn
 
 from rlocs_core.errors import InputError
-from rlocs_core.weights import (
+from rlocs_core.registry.weights import (
     WeightsFile,
     load_checkpoint,
     load_state_dict_strictly,

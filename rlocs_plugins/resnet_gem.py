@@ -1,7 +1,7 @@
 """ResNet-GeM-ArcFace global descriptor (the paper's section III-A), with optional PCA
 whitening learned on the map and multi-scale description.
 
-The network (``rlocs_core.retrieval_training.network``) has no published weights: it loads
+The network (``rlocs_core.retrieval.training.network``) has no published weights: it loads
 a checkpoint written by ``rlocs train retrieval`` (``OUT/resnet_gem.pt``) or a user's file of
 the same layout, strictly, and without one the recipe fails when its components are built.
 
@@ -20,11 +20,11 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field
 from torch.nn import functional
 
-from rlocs_core.devices import choose_device
 from rlocs_core.errors import InputError
 from rlocs_core.interfaces import GlobalDescriptor
-from rlocs_core.retrieval_training.network import ResNetGeM, load_network
-from rlocs_core.weights import WeightsFile, file_sha256, resolve_weights
+from rlocs_core.registry.devices import choose_device
+from rlocs_core.registry.weights import WeightsFile, file_sha256, resolve_weights
+from rlocs_core.retrieval.training.network import ResNetGeM, load_network
 from rlocs_plugins.image_ops import l2_normalise
 from rlocs_plugins.learned import (
     _groups_by_shape,
@@ -223,7 +223,7 @@ def learn_pca_whitening(descriptors: np.ndarray, max_dim: int | None = None
 
 def resolve_checkpoint(spec: str) -> Path:
     """The ResNet-GeM checkpoint ``spec`` names (weights search order of
-    rlocs_core/weights.py); ``InputError`` saying how to make one when there is none."""
+    rlocs_core/registry/weights.py); ``InputError`` saying how to make one when there is none."""
     given = Path(spec).expanduser()
     try:
         if given.is_dir():

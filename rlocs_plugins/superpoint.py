@@ -21,7 +21,7 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import nn
 
-from rlocs_core.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
+from rlocs_core.registry.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
 from rlocs_plugins.learned import Detections, LearnedFeatureParams, TorchLocalFeature
 
 SUPERPOINT_WEIGHTS = (

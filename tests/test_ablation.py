@@ -22,7 +22,7 @@ from rlocs_core.ablation.cells import OK
 from rlocs_core.ablation.plan import make_plan
 from rlocs_core.ablation.spec import load_spec
 from rlocs_core.ablation.table import Entry, _mark_best
-from rlocs_core.cli import main
+from rlocs_core.cli.main import main
 from rlocs_core.errors import InputError, RecipeError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -178,7 +178,7 @@ def test_kill_then_resume_skips_finished_cells(small_scene, cache, tmp_path):
     out = tmp_path / "out"
     command = ["--quiet", "ablate", str(spec), "--data", f"street={small_scene}", "--out",
                str(out), "--cache", str(cache)]
-    process = subprocess.Popen([sys.executable, "-m", "rlocs_core.cli", *command], cwd=REPO,
+    process = subprocess.Popen([sys.executable, "-m", "rlocs_core.cli.main", *command], cwd=REPO,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 300
     while not list((out / "cells").glob("*.json")) and time.monotonic() < deadline:

@@ -9,10 +9,10 @@ import kapture.io.csv as kcsv
 import pytest
 import yaml
 
-from rlocs_core.cli import main
-from rlocs_core.outputs import MARKER
-from rlocs_core.scene_map import load_map
-from rlocs_core.sessions import read_trajectories, trajectories_to_kapture
+from rlocs_core.cli.main import main
+from rlocs_core.execution.outputs import MARKER
+from rlocs_core.io.sessions import read_trajectories, trajectories_to_kapture
+from rlocs_core.maps.scene_map import load_map
 
 from .conftest import DEFAULT_RECIPE
 

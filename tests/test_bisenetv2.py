@@ -10,7 +10,7 @@ import torch
 from torchvision.ops import DeformConv2d
 
 from rlocs_core.errors import InputError
-from rlocs_core.registry import default_registry
+from rlocs_core.registry.discovery import default_registry
 from rlocs_core.segmentation.bisenetv2 import (
     BiSeNetV2,
     BiSeNetV2Config,

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from rlocs_core.errors import DamagedCacheWarning, OutputError
+from rlocs_core.execution.outputs import MARKER, atomic_directory, check_output_directory
 from rlocs_core.features import Features
 from rlocs_core.interfaces import LocalFeature
 from rlocs_core.mapping.cache import FeatureCache, feature_cache_identity, source_digest
-from rlocs_core.outputs import MARKER, atomic_directory, check_output_directory
 
 
 def features(n: int = 5) -> Features:

@@ -3,7 +3,7 @@ import sys
 
 import pytest
 
-from rlocs_core.cli import build_parser, main
+from rlocs_core.cli.main import build_parser, main
 
 from .conftest import DEFAULT_RECIPE
 
@@ -20,7 +20,7 @@ def test_every_command_has_help(command, capsys):
 
 
 def test_plugins_lists_builtins_with_package_and_version():
-    output = subprocess.run([sys.executable, "-m", "rlocs_core.cli", "plugins"],
+    output = subprocess.run([sys.executable, "-m", "rlocs_core.cli.main", "plugins"],
                             capture_output=True, text=True, check=True).stdout
     lines = output.splitlines()
     assert lines[0].split() == ["kind", "name", "package", "version"]

@@ -4,6 +4,7 @@ every defined outcome (single candidate, ties, all failing, all noise)."""
 import numpy as np
 import pytest
 
+from rlocs_core.config.recipe import ClusteringSettings, CoarseSettings
 from rlocs_core.features import Features
 from rlocs_core.geometry import Camera, Pose, position_error
 from rlocs_core.localization.candidates import solve
@@ -11,9 +12,8 @@ from rlocs_core.localization.clustering import cluster_candidates, rerank
 from rlocs_core.localization.coarse import coarse_pose
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Candidate, Correspondences
-from rlocs_core.recipe import ClusteringSettings, CoarseSettings
-from rlocs_core.registry import default_registry
-from rlocs_core.scene_map import SceneMap
+from rlocs_core.maps.scene_map import SceneMap
+from rlocs_core.registry.discovery import default_registry
 
 CAMERA = Camera("PINHOLE", 640, 480, (500.0, 500.0, 320.0, 240.0))
 TRUTH = Pose.from_quaternion(np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.2, -0.1, 0.5]))

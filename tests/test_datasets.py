@@ -18,8 +18,8 @@ from rlocs_core.datasets import (
 )
 from rlocs_core.datasets.night import NIGHT_PRESETS
 from rlocs_core.errors import InputError
-from rlocs_core.images import read_image
-from rlocs_core.sessions import read_session, read_trajectories
+from rlocs_core.io.images import read_image
+from rlocs_core.io.sessions import read_session, read_trajectories
 from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
 
 

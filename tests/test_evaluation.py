@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from rlocs_core.errors import InputError
-from rlocs_core.evaluation import evaluate
+from rlocs_core.evaluation.recall import evaluate
 from rlocs_core.geometry import Pose
 
 THRESHOLDS = [(0.25, 2.0), (0.5, 5.0), (5.0, 10.0)]

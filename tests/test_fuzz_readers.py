@@ -15,9 +15,9 @@ import yaml
 from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
+from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import InputError, RecipeError
-from rlocs_core.recipe import load_recipe
-from rlocs_core.sessions import (
+from rlocs_core.io.sessions import (
     RECORDS_FILE,
     SENSORS_FILE,
     TRAJECTORIES_FILE,

@@ -12,9 +12,9 @@ import pytest
 
 from rlocs_core.ablation.cells import OK, Outcome
 from rlocs_core.ablation.runner import CellRecord
-from rlocs_core.cli import main
+from rlocs_core.cli.main import main
+from rlocs_core.execution.outputs import write_json
 from rlocs_core.html_report.discover import discover
-from rlocs_core.outputs import write_json
 
 PLOTS = ("error-curves", "stage-seconds", "retrieval-hits", "query-panel", "map-3d")
 

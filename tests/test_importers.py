@@ -1,7 +1,7 @@
 """Each importer on a small fixture built here in the dataset's own published layout.
 
 The fixtures hold poses and intrinsics chosen in the test; the kapture output must carry
-them in rlocs' convention (world-to-camera, COLMAP pixels), readable by rlocs_core.sessions.
+them in rlocs' convention (world-to-camera, COLMAP pixels), readable by rlocs_core.io.sessions.
 """
 
 from __future__ import annotations
@@ -17,13 +17,13 @@ import pycolmap
 import pytest
 from PIL import Image
 
-from rlocs_core.cli import main
+from rlocs_core.cli.main import main
 from rlocs_core.errors import InputError
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.importers import ImportOptions, import_dataset
 from rlocs_core.importers.cityscapes import train_ids_from_ids
+from rlocs_core.io.sessions import read_session, read_trajectories, trajectories_to_kapture
 from rlocs_core.segmentation.datasets import cityscapes_samples, read_sample
-from rlocs_core.sessions import read_session, read_trajectories, trajectories_to_kapture
 from tests.conftest import SHARED
 
 RNG = np.random.default_rng(12)
@@ -48,7 +48,7 @@ def _assert_pose(actual: Pose, expected: Pose) -> None:
 
 
 def _sessions(out: Path) -> tuple:
-    """Mapping and query read back through rlocs_core.sessions (images checked)."""
+    """Mapping and query read back through rlocs_core.io.sessions (images checked)."""
     return (read_session(out / "mapping", require_poses=True),
             read_session(out / "query", require_poses=False))
 

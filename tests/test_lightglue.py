@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 import torch
 
+from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import InputError, RecipeError
-from rlocs_core.executor import Executor
+from rlocs_core.execution.executor import Executor
 from rlocs_core.features import Features
+from rlocs_core.io.sessions import read_session
 from rlocs_core.mapping.cache import FeatureCache
 from rlocs_core.mapping.extraction import extract_features
-from rlocs_core.recipe import load_recipe
-from rlocs_core.registry import default_registry
-from rlocs_core.scene_map import load_map
-from rlocs_core.sessions import read_session
+from rlocs_core.maps.scene_map import load_map
+from rlocs_core.registry.discovery import default_registry
 from rlocs_core.testing import contract_instance
 from rlocs_plugins.kornia_features import Aliked
 from rlocs_plugins.lightglue import LightGlueAliked

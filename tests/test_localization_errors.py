@@ -4,12 +4,12 @@ name the key or attribute at fault and the fix."""
 import numpy as np
 import pytest
 
-from rlocs_core.cli import main
+from rlocs_core.cli.main import main
+from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import InputError
 from rlocs_core.localization import Localizer
+from rlocs_core.maps.scene_map import load_map
 from rlocs_core.point_attributes import IGNORE_LABEL, SEMANTIC_LABEL, SEMANTIC_VOTE_SHARE
-from rlocs_core.recipe import load_recipe
-from rlocs_core.scene_map import load_map
 from tests.conftest import DEFAULT_RECIPE, REPO
 
 OC_GEOMETRIC = REPO / "recipes" / "oc-geometric.yaml"
@@ -136,8 +136,8 @@ def test_bad_observation_filter_params_name_the_filter_and_key(capsys):
 
 def test_the_python_api_rejects_an_image_of_another_size_than_its_camera(small_scene,
                                                                          small_map):
-    from rlocs_core.images import read_image
-    from rlocs_core.sessions import read_session
+    from rlocs_core.io.images import read_image
+    from rlocs_core.io.sessions import read_session
 
     localizer = Localizer(load_map(small_map), load_recipe(DEFAULT_RECIPE))
     image = read_session(small_scene / "query_day", require_poses=False).images[0]

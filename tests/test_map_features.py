@@ -6,14 +6,14 @@ import shutil
 import numpy as np
 import pytest
 
+from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import InputError
+from rlocs_core.io.sessions import read_session, read_trajectories
 from rlocs_core.localization.localizer import Localizer
-from rlocs_core.map_features import IMAGES_KEPT, MapFeatures
 from rlocs_core.mapping import build_map
-from rlocs_core.recipe import load_recipe
-from rlocs_core.registry import default_registry
-from rlocs_core.scene_map import TRACKS, load_map
-from rlocs_core.sessions import read_session, read_trajectories
+from rlocs_core.maps.map_features import IMAGES_KEPT, MapFeatures
+from rlocs_core.maps.scene_map import TRACKS, load_map
+from rlocs_core.registry.discovery import default_registry
 
 from .conftest import DEFAULT_RECIPE
 

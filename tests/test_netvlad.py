@@ -11,7 +11,7 @@ import torch
 import torch.nn.functional as F
 
 from rlocs_core.errors import InputError
-from rlocs_core.registry import default_registry
+from rlocs_core.registry.discovery import default_registry
 from rlocs_core.testing import check_global_descriptor
 from rlocs_core.testing.contracts import textured_image
 from rlocs_plugins.netvlad import (

@@ -15,7 +15,7 @@ from rlocs_core.point_attributes import (
     SEMANTIC_LABEL,
     SEMANTIC_VOTE_SHARE,
 )
-from rlocs_core.registry import default_registry
+from rlocs_core.registry.discovery import default_registry
 from rlocs_core.testing import check_observation_filter
 
 CAMERA = Camera("PINHOLE", 640, 480, (500.0, 500.0, 320.0, 240.0))

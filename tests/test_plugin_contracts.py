@@ -3,7 +3,7 @@ for the contract (``Plugin.contract_params``)."""
 
 import pytest
 
-from rlocs_core.registry import default_registry
+from rlocs_core.registry.discovery import default_registry
 from rlocs_core.testing import check_plugin, contract_instance
 
 PLUGINS = default_registry().all()

@@ -10,6 +10,7 @@ from rlocs_core.mapping.observation_constraints import (
     semantic_votes,
     visibility_cones,
 )
+from rlocs_core.maps.scene_map import Tracks, load_map
 from rlocs_core.point_attributes import (
     CONE_APERTURE_DEG,
     DESCRIPTOR_SOURCE,
@@ -21,7 +22,6 @@ from rlocs_core.point_attributes import (
     SEMANTIC_VOTE_SHARE,
     TRACK_LENGTH,
 )
-from rlocs_core.scene_map import Tracks, load_map
 
 
 def tracks_of(point: list[int], image: list[int], keypoint: list[int] | None = None) -> Tracks:

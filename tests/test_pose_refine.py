@@ -6,7 +6,7 @@ import pytest
 
 from rlocs_core.geometry import Camera, Pose, position_error, rotation_error_deg
 from rlocs_core.interfaces import PoseSolver
-from rlocs_core.registry import default_registry
+from rlocs_core.registry.discovery import default_registry
 
 CAMERA = Camera("PINHOLE", 640, 480, (500.0, 500.0, 320.0, 240.0))
 TRUTH = Pose.from_quaternion(np.array([0.99, 0.05, -0.1, 0.02]) / np.linalg.norm(

@@ -13,9 +13,9 @@ import pytest
 import yaml
 
 from rlocs_core.errors import InputError
-from rlocs_core.images import read_image
-from rlocs_core.registry import default_registry
-from rlocs_core.sessions import read_session, read_trajectories
+from rlocs_core.io.images import read_image
+from rlocs_core.io.sessions import read_session, read_trajectories
+from rlocs_core.registry.discovery import default_registry
 from rlocs_core.testing import check_named_global_descriptor, check_plugin
 from rlocs_plugins.precomputed import PrecomputedGlobalDescriptor, PrecomputedParams
 
@@ -222,8 +222,8 @@ def precomputed_scene(small_scene, tmp_path_factory) -> tuple[Path, Path, Path, 
 
 @pytest.fixture(scope="module")
 def precomputed_map(small_scene, precomputed_scene) -> Path:
+    from rlocs_core.config.recipe import load_recipe
     from rlocs_core.mapping import build_map
-    from rlocs_core.recipe import load_recipe
 
     _, recipe, out, _ = precomputed_scene
     build_map(load_recipe(recipe), small_scene / "mapping", out, None, show_progress=False)
@@ -231,7 +231,7 @@ def precomputed_map(small_scene, precomputed_scene) -> Path:
 
 
 def test_a_map_is_built_from_precomputed_descriptors(precomputed_scene, precomputed_map):
-    from rlocs_core.scene_map import load_map
+    from rlocs_core.maps.scene_map import load_map
 
     exported = precomputed_scene[3]["mapping_export"]
     scene_map = load_map(precomputed_map)
@@ -243,9 +243,9 @@ def test_a_map_is_built_from_precomputed_descriptors(precomputed_scene, precompu
 
 def test_queries_localize_with_precomputed_descriptors(small_scene, precomputed_scene,
                                                        precomputed_map):
+    from rlocs_core.config.recipe import load_recipe
     from rlocs_core.geometry import position_error
-    from rlocs_core.query_session import localize_session
-    from rlocs_core.recipe import load_recipe
+    from rlocs_core.localization.session import localize_session
 
     work, recipe, _, _ = precomputed_scene
     run = localize_session(load_recipe(recipe), precomputed_map, small_scene / "query_day",

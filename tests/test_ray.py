@@ -16,14 +16,19 @@ from typing import Any
 import numpy as np
 import pytest
 
+from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import RecipeError
-from rlocs_core.executor import Executor, PluginBlueprint
+from rlocs_core.execution.executor import Executor, PluginBlueprint
+from rlocs_core.localization.session import (
+    LTVL_RESULTS,
+    QUERY_RECORDS,
+    TRAJECTORIES,
+    localize_session,
+)
 from rlocs_core.mapping import build_map
 from rlocs_core.mapping.cache import FeatureCache
 from rlocs_core.mapping.extraction import FeatureExtraction
-from rlocs_core.query_session import LTVL_RESULTS, QUERY_RECORDS, TRAJECTORIES, localize_session
-from rlocs_core.recipe import load_recipe
-from rlocs_core.registry import default_registry
+from rlocs_core.registry.discovery import default_registry
 
 from .conftest import DEFAULT_RECIPE, one_thread_per_library
 from .test_resume import assert_same_map, assert_same_results, without_timings

@@ -3,8 +3,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from rlocs_core.config.recipe import load_recipe, recipe_snapshot, snapshot_to_yaml
 from rlocs_core.errors import RecipeError
-from rlocs_core.recipe import load_recipe, recipe_snapshot, snapshot_to_yaml
 
 from .conftest import DEFAULT_RECIPE, REPO
 

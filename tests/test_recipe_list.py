@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import yaml
 
-from rlocs_core.cli import main
-from rlocs_core.recipe import load_recipe
-from rlocs_core.recipe_catalog import SHIPPED_RECIPES_DIR, describe, shipped_recipes
+from rlocs_core.cli.main import main
+from rlocs_core.config.catalog import SHIPPED_RECIPES_DIR, describe, shipped_recipes
+from rlocs_core.config.recipe import load_recipe
 
 from .conftest import REPO
 

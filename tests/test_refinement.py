@@ -9,26 +9,26 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from rlocs_core.config.recipe import RefinementSettings, load_recipe
 from rlocs_core.features import Features, PoseEstimate
 from rlocs_core.geometry import Camera, Pose, position_error, rotation_error_deg
 from rlocs_core.interfaces import PoseSolver
+from rlocs_core.io.sessions import read_trajectories
 from rlocs_core.localization import Localizer
 from rlocs_core.localization.candidates import solve
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Correspondences, PoseFit, QueryResult, Uncertainty
 from rlocs_core.localization.refinement import Refiner
+from rlocs_core.localization.session import QUERY_RECORDS, localize_session
 from rlocs_core.localization.uncertainty import pose_uncertainty
+from rlocs_core.maps.scene_map import MapImage, SceneMap, load_map
 from rlocs_core.point_attributes import (
     CONE_APERTURE_DEG,
     DESCRIPTOR_SOURCE,
     MAX_DISTANCE,
     MEAN_DIRECTION,
 )
-from rlocs_core.query_session import QUERY_RECORDS, localize_session
-from rlocs_core.recipe import RefinementSettings, load_recipe
-from rlocs_core.registry import default_registry
-from rlocs_core.scene_map import MapImage, SceneMap, load_map
-from rlocs_core.sessions import read_trajectories
+from rlocs_core.registry.discovery import default_registry
 from tests.conftest import REPO
 
 OC_GEOMETRIC = REPO / "recipes" / "oc-geometric.yaml"

@@ -4,7 +4,7 @@ import pytest
 
 from rlocs_core.errors import PluginError
 from rlocs_core.hookspecs import hookimpl
-from rlocs_core.registry import Registry
+from rlocs_core.registry.discovery import Registry
 from rlocs_plugins.mnn_matcher import MutualNearestNeighbourMatcher
 
 

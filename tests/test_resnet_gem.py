@@ -10,9 +10,9 @@ import pytest
 import torch
 import torchvision
 
-from rlocs_core.cli import main
+from rlocs_core.cli.main import main
 from rlocs_core.errors import InputError
-from rlocs_core.retrieval_training.network import (
+from rlocs_core.retrieval.training.network import (
     GeM,
     NetworkConfig,
     ResNetGeM,

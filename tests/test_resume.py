@@ -23,8 +23,9 @@ import numpy as np
 import pytest
 import yaml
 
+from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import DamagedCacheWarning, InputError
-from rlocs_core.query_session import (
+from rlocs_core.localization.session import (
     JOURNAL_SUFFIX,
     LTVL_RESULTS,
     QUERY_RECORDS,
@@ -32,8 +33,7 @@ from rlocs_core.query_session import (
     TRAJECTORIES,
     localize_session,
 )
-from rlocs_core.recipe import load_recipe
-from rlocs_core.scene_map import FILES_KEY, MANIFEST, RECIPE_SNAPSHOT
+from rlocs_core.maps.scene_map import FILES_KEY, MANIFEST, RECIPE_SNAPSHOT
 
 SUMMARY_TIMINGS = ("seconds_per_query", "seconds_per_stage", "map_load_seconds")
 KILL_TIMEOUT_S = 120
@@ -95,7 +95,7 @@ def _without_execution(map_dir: Path, relative: Path) -> dict[str, Any]:
 
 
 def rlocs_command(*args: str) -> list[str]:
-    return [sys.executable, "-m", "rlocs_core.cli", "--quiet", *args]
+    return [sys.executable, "-m", "rlocs_core.cli.main", "--quiet", *args]
 
 
 def kill_when(command: list[str], ready, cwd: Path) -> None:

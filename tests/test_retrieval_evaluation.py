@@ -8,9 +8,9 @@ import pickle
 import numpy as np
 import pytest
 
-from rlocs_core.cli import main
+from rlocs_core.cli.main import main
 from rlocs_core.errors import InputError
-from rlocs_core.retrieval_evaluation import (
+from rlocs_core.retrieval.revisited import (
     RevisitedGroundTruth,
     compute_map,
     evaluate_revisited,

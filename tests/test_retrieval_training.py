@@ -18,18 +18,18 @@ import numpy as np
 import pytest
 import torch
 
-from rlocs_core.cli import main
+from rlocs_core.cli.main import main
 from rlocs_core.errors import InputError
-from rlocs_core.retrieval_training import training as training_module
-from rlocs_core.retrieval_training.data import (
+from rlocs_core.registry.weights import load_checkpoint
+from rlocs_core.retrieval.training import training as training_module
+from rlocs_core.retrieval.training.data import (
     gldv2_path,
     read_training_csv,
     scenes_training_set,
     write_plain_csv,
 )
-from rlocs_core.retrieval_training.losses import ArcFaceHead
-from rlocs_core.retrieval_training.training import STATE_FILE, TrainingConfig, train
-from rlocs_core.weights import load_checkpoint
+from rlocs_core.retrieval.training.losses import ArcFaceHead
+from rlocs_core.retrieval.training.training import STATE_FILE, TrainingConfig, train
 
 from .conftest import REPO, strecha_scene
 
@@ -102,8 +102,8 @@ def test_without_optimizer_steps_the_scenes_stay_mixed(data, tmp_path, monkeypat
 def _vectors(out, data):
     """Descriptors of the training images by the checkpoint in ``out``, as training.json's
     separation figures are computed (whole images, longer side image_size)."""
-    from rlocs_core.retrieval_training.data import ImageStore
-    from rlocs_core.retrieval_training.network import load_network
+    from rlocs_core.retrieval.training.data import ImageStore
+    from rlocs_core.retrieval.training.network import load_network
 
     network = load_network(out / "resnet_gem.pt").eval()
     store = ImageStore(data.paths, 2 * TINY.image_size, True)
@@ -120,7 +120,7 @@ def test_training_resumes_after_a_kill(scenes, tmp_path):
             "--depth", "18", "--dim", "8", "--image-size", "32", "--batch-size", "4",
             "--iterations", "24", "--checkpoint-every", "6", "--device", "cpu", "--seed", "3"]
     killed = tmp_path / "killed"
-    process = subprocess.Popen([sys.executable, "-m", "rlocs_core.cli", "--quiet", *args,
+    process = subprocess.Popen([sys.executable, "-m", "rlocs_core.cli.main", "--quiet", *args,
                                 "--out", str(killed)], cwd=REPO,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 900  # a guard against a hang, not a timing
@@ -223,9 +223,9 @@ def test_the_cli_reports_a_bad_csv_without_a_traceback(tmp_path, capsys):
 def test_trained_checkpoint_runs_end_to_end_with_whitening(trained, tmp_path, monkeypatch):
     """`rlocs run retrieval-resnet-gem-whiten` on fountain-P11 with the tiny checkpoint found
     through $RLOCS_WEIGHTS; the whitening learned at mapping time comes back from the map."""
-    from rlocs_core.recipe import load_recipe
-    from rlocs_core.scene_map import GLOBAL_STATE, load_map
-    from rlocs_core.sessions import read_session, read_session_image
+    from rlocs_core.config.recipe import load_recipe
+    from rlocs_core.io.sessions import read_session, read_session_image
+    from rlocs_core.maps.scene_map import GLOBAL_STATE, load_map
     from rlocs_plugins.resnet_gem import ResNetGem
 
     out_dir, _ = trained

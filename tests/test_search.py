@@ -1,4 +1,4 @@
-"""rlocs_core.search against numpy: exact top-k identical (ties by index), IVF recall."""
+"""rlocs_core.retrieval.search against numpy: exact top-k identical (ties by index), IVF recall."""
 
 import types
 
@@ -6,12 +6,12 @@ import faiss
 import numpy as np
 import pytest
 
+from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import InputError, RecipeError
 from rlocs_core.localization.candidates import map_index, retrieve
-from rlocs_core.recipe import load_recipe
-from rlocs_core.retrieval import retrieval_pairs, top_k
-from rlocs_core.scene_map import MapImage
-from rlocs_core.search import SearchIndex, SearchSettings, default_nlist
+from rlocs_core.maps.scene_map import MapImage
+from rlocs_core.retrieval.pairs import retrieval_pairs, top_k
+from rlocs_core.retrieval.search import SearchIndex, SearchSettings, default_nlist
 
 from .conftest import DEFAULT_RECIPE
 

@@ -10,7 +10,7 @@ import math
 import cv2
 import pytest
 
-from rlocs_core.cli import main
+from rlocs_core.cli.main import main
 from rlocs_core.segmentation.evaluate import parse_segmenter_spec
 from rlocs_core.segmentation.labels import CITYSCAPES_PALETTE, CITYSCAPES_TRAIN_NAMES
 from rlocs_core.segmentation.metrics import confusion_matrix, mean_iou, unlabelled_counts

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from rlocs_core.errors import InputError, PluginError
-from rlocs_core.images import read_image
+from rlocs_core.io.images import read_image
 from rlocs_core.segmentation.labels import CITYSCAPES_GROUPS
 from rlocs_core.testing import check_plugin, contract_instance
 from rlocs_plugins.deeplab_edgetpu import DeepLabEdgeTPU, DeepLabEdgeTPUParams

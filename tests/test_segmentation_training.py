@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from rlocs_core.cli import main
+from rlocs_core.cli.main import main
 from rlocs_core.errors import InputError, RecipeError
 from rlocs_core.segmentation.bisenetv2 import BiSeNetV2, load_network
 from rlocs_core.segmentation.datasets import (

@@ -13,7 +13,7 @@ import httpx
 import numpy as np
 import pytest
 
-from rlocs_core.cli import main
+from rlocs_core.cli.main import main
 from rlocs_core.errors import InputError
 from rlocs_core.localization import Localizer, QueryResult
 from rlocs_core.service.settings import read_token

@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from rlocs_core.cli import main
+from rlocs_core.cli.main import main
 
 from .conftest import DEFAULT_RECIPE, strecha_scene
 

@@ -14,7 +14,7 @@ import json
 
 import pytest
 
-from rlocs_core.cli import main
+from rlocs_core.cli.main import main
 
 from .conftest import REPO, SHARED, strecha_scene
 

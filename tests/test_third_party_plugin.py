@@ -27,7 +27,7 @@ def plugin_site(tmp_path_factory) -> Path:
 
 def rlocs(site: Path, *args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(site)}
-    return subprocess.run([sys.executable, "-m", "rlocs_core.cli", "--quiet", *args], env=env,
+    return subprocess.run([sys.executable, "-m", "rlocs_core.cli.main", "--quiet", *args], env=env,
                           capture_output=True, text=True)
 
 

@@ -3,7 +3,7 @@ import numpy as np
 from rlocs_core.features import Matches
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.mapping.two_view import epipolar_inliers, sampson_distances_px
-from rlocs_core.retrieval import pose_proximity_pairs, retrieval_pairs, top_k
+from rlocs_core.retrieval.pairs import pose_proximity_pairs, retrieval_pairs, top_k
 
 CAMERA = Camera("SIMPLE_RADIAL", 640, 480, (500.0, 320.0, 240.0, -0.05))
 

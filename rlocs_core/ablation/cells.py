@@ -20,10 +20,10 @@ from rlocs_core.ablation.data import QuerySource, query_source
 from rlocs_core.ablation.plan import Cell, Plan
 from rlocs_core.ablation.workspace import Workspace
 from rlocs_core.errors import InputError
-from rlocs_core.evaluation import evaluate
+from rlocs_core.evaluation.recall import evaluate
 from rlocs_core.geometry import Pose
-from rlocs_core.query_session import LTVL_RESULTS, SUMMARY, TRAJECTORIES
-from rlocs_core.sessions import RecordKey, read_session, read_trajectories
+from rlocs_core.io.sessions import RecordKey, read_session, read_trajectories
+from rlocs_core.localization.session import LTVL_RESULTS, SUMMARY, TRAJECTORIES
 
 OK, FAILED, SUBMITTED = "ok", "failed", "submitted"
 
@@ -213,8 +213,8 @@ def evaluator_for(kind: str) -> CellEvaluator:
     # Imported when needed: torch and the other kinds' modules are slow to import, and a
     # checkout may lack them.
     if kind == "retrieval_map":
-        if not module_available("rlocs_core.retrieval_evaluation"):
-            return MissingEvaluator(kind, "rlocs_core.retrieval_evaluation",
+        if not module_available("rlocs_core.retrieval.revisited"):
+            return MissingEvaluator(kind, "rlocs_core.retrieval.revisited",
                                     "rlocs evaluate retrieval")
         from rlocs_core.ablation.cells_retrieval import RetrievalMap
 

@@ -1,6 +1,6 @@
 """Retrieval cells: the row's global descriptor ranks a revisited Oxford / Paris dataset
 (as `rlocs import roxford5k|rparis6k` writes it: jpg/, database.txt, queries.txt with the
-query boxes, gnd_*.pkl), scored by ``rlocs_core.retrieval_evaluation`` (revisitop's
+query boxes, gnd_*.pkl), scored by ``rlocs_core.retrieval.revisited`` (revisitop's
 ``compute_map``). The ranking is computed once per (descriptor, dataset) and shared by the
 Easy / Medium / Hard columns.
 """
@@ -16,10 +16,10 @@ from rlocs_core.ablation.cells import OK, CellEvaluator, CellFailure, Outcome
 from rlocs_core.ablation.data import json_digest
 from rlocs_core.ablation.plan import Cell, Plan, mapping_part
 from rlocs_core.ablation.workspace import Workspace
-from rlocs_core.images import read_image
-from rlocs_core.recipe import Recipe, build_component
-from rlocs_core.retrieval import top_k
-from rlocs_core.retrieval_evaluation import evaluate_revisited, read_ground_truth
+from rlocs_core.config.recipe import Recipe, build_component
+from rlocs_core.io.images import read_image
+from rlocs_core.retrieval.pairs import top_k
+from rlocs_core.retrieval.revisited import evaluate_revisited, read_ground_truth
 
 DATABASE, QUERIES, IMAGES = "database.txt", "queries.txt", "jpg"
 

@@ -14,7 +14,7 @@ from rlocs_core.ablation.cells import OK, CellEvaluator, CellFailure, Outcome
 from rlocs_core.ablation.data import json_digest
 from rlocs_core.ablation.plan import Cell, Plan, mapping_part
 from rlocs_core.ablation.workspace import Workspace
-from rlocs_core.recipe import Recipe
+from rlocs_core.config.recipe import Recipe
 from rlocs_core.segmentation.evaluate import Candidate, evaluate_segmentation
 
 DEFAULT_SPLIT = "val"

@@ -23,9 +23,9 @@ from rlocs_core.ablation.table import (
 )
 from rlocs_core.ablation.workspace import Workspace
 from rlocs_core.errors import OutputError
+from rlocs_core.execution.outputs import MARKER, MARKER_TEXT, write_json, write_text
 from rlocs_core.mapping.cache import default_cache_dir
-from rlocs_core.outputs import MARKER, MARKER_TEXT, write_json, write_text
-from rlocs_core.registry import default_registry
+from rlocs_core.registry.discovery import default_registry
 
 TABLES_DIR = Path(__file__).resolve().parents[2] / "recipes" / "tables"
 EXIT_CELLS_FAILED = 1

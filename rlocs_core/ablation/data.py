@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rlocs_core.errors import InputError
-from rlocs_core.sessions import IMAGES_DIR
+from rlocs_core.io.sessions import IMAGES_DIR
 
 MAPPING = "mapping"
 GROUND_TRUTH = "ground_truth"

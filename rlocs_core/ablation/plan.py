@@ -15,17 +15,17 @@ from typing import Any
 
 from rlocs_core.ablation.data import json_digest
 from rlocs_core.ablation.spec import ColumnSpec, RowSpec, TableSpec
-from rlocs_core.errors import InputError, RecipeError
-from rlocs_core.mapping.cache import source_digest
-from rlocs_core.recipe import (
+from rlocs_core.cli.workflows import resolve_recipe_path
+from rlocs_core.config.recipe import (
     COMPONENT_KINDS,
     FILTER_KIND,
     Recipe,
     load_recipe,
     recipe_snapshot,
 )
-from rlocs_core.registry import Registry, default_registry
-from rlocs_core.workflows import resolve_recipe_path
+from rlocs_core.errors import InputError, RecipeError
+from rlocs_core.mapping.cache import source_digest
+from rlocs_core.registry.discovery import Registry, default_registry
 
 MAPPING_STAGES = ("local_feature", "matcher", "global_descriptor", "segmenter")
 

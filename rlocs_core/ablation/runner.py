@@ -23,7 +23,7 @@ from rlocs_core.ablation.data import json_digest
 from rlocs_core.ablation.plan import Cell, Plan
 from rlocs_core.ablation.workspace import Workspace
 from rlocs_core.errors import RlocsError
-from rlocs_core.outputs import write_json
+from rlocs_core.execution.outputs import write_json
 
 CELLS = "cells"
 JOURNAL = "journal.jsonl"

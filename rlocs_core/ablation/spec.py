@@ -22,10 +22,10 @@ from pydantic import (
     model_validator,
 )
 
+from rlocs_core.config.recipe import PAPER_THRESHOLDS
+from rlocs_core.config.validation import format_validation_error
 from rlocs_core.datasets.night import NIGHT_PRESETS
 from rlocs_core.errors import RecipeError
-from rlocs_core.recipe import PAPER_THRESHOLDS
-from rlocs_core.validation import format_validation_error
 
 # The quantities a column may show, per metric kind, with True where higher is better.
 QUANTITIES: dict[str, dict[str, bool]] = {

@@ -33,9 +33,9 @@ import kapture.io.csv as kcsv
 import numpy as np
 
 from rlocs_core.errors import InputError
+from rlocs_core.execution.outputs import atomic_directory, write_json
 from rlocs_core.geometry import Pose
-from rlocs_core.outputs import atomic_directory, write_json
-from rlocs_core.sessions import (
+from rlocs_core.io.sessions import (
     IMAGES_DIR,
     RecordKey,
     Session,

@@ -39,9 +39,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from rlocs_core.errors import InputError
-from rlocs_core.images import read_image
-from rlocs_core.outputs import atomic_directory
-from rlocs_core.sessions import IMAGES_DIR, RECORDS_FILE, SENSORS_FILE, read_session
+from rlocs_core.execution.outputs import atomic_directory
+from rlocs_core.io.images import read_image
+from rlocs_core.io.sessions import IMAGES_DIR, RECORDS_FILE, SENSORS_FILE, read_session
 from rlocs_core.synthetic.colour import linear_to_srgb8, srgb_to_linear
 
 # Quality the already-degraded pixels are stored at when a name ends in .jpg: high enough that

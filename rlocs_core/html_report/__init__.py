@@ -10,10 +10,10 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from rlocs_core.execution.outputs import write_text
 from rlocs_core.html_report.analysis import analyse
 from rlocs_core.html_report.discover import discover
 from rlocs_core.html_report.page import render_page
-from rlocs_core.outputs import write_text
 
 __all__ = ["write_report"]
 

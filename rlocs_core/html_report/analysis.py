@@ -13,12 +13,12 @@ import kapture.io.csv as kcsv
 import kapture.io.features as kfeatures
 import numpy as np
 
+from rlocs_core.config.recipe import PAPER_THRESHOLDS
 from rlocs_core.errors import InputError
-from rlocs_core.evaluation import Evaluation, evaluate
+from rlocs_core.evaluation.recall import Evaluation, evaluate
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.html_report.discover import MANIFEST, RunEntry, read_json
-from rlocs_core.recipe import PAPER_THRESHOLDS
-from rlocs_core.sessions import Session, read_session, read_trajectories
+from rlocs_core.io.sessions import Session, read_session, read_trajectories
 
 # A retrieved image "sees the query's area" when at least this share of its map points
 # lies in the query's view (in front of it and inside the image) under the true pose.

@@ -22,7 +22,7 @@ import yaml
 
 from rlocs_core.ablation.data import query_source
 from rlocs_core.errors import InputError
-from rlocs_core.query_session import QUERY_RECORDS, SUMMARY
+from rlocs_core.localization.session import QUERY_RECORDS, SUMMARY
 
 MAX_DEPTH = 4
 STAGING = re.compile(r"^\.(.+)\.tmp-\d+$")  # outputs.atomic_directory's temporary names

@@ -19,7 +19,7 @@ from PIL import Image
 
 from rlocs_core.geometry import Pose
 from rlocs_core.html_report.analysis import RunAnalysis, record_pose, stage_seconds
-from rlocs_core.sessions import IMAGES_DIR
+from rlocs_core.io.sessions import IMAGES_DIR
 
 PANEL_SIZE = 360  # longest side, in pixels, of an image in a query panel
 MAX_LINES = 40  # per candidate

@@ -19,7 +19,7 @@ from typing import Any
 
 from rlocs_core.importers.layout import ImportedImage, LocalizationDataset, ltvl_submission
 from rlocs_core.importers.sources import require_dir
-from rlocs_core.sessions import read_session
+from rlocs_core.io.sessions import read_session
 
 # InLoc's own thresholds (the benchmark's DUC1 / DUC2 columns).
 THRESHOLDS = [[0.25, 10.0], [0.5, 10.0], [5.0, 10.0]]

@@ -12,15 +12,15 @@ from rlocs_core.interfaces import Matcher, ObservationFilter, PoseSolver
 from rlocs_core.localization.filtering import filter_matches
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Candidate, Correspondences, PoseFit
-from rlocs_core.scene_map import SceneMap
-from rlocs_core.search import SearchIndex, SearchSettings
+from rlocs_core.maps.scene_map import SceneMap
+from rlocs_core.retrieval.search import SearchIndex, SearchSettings
 
 
 def retrieve(descriptor: np.ndarray, scene_map: SceneMap, k: int,
              settings: SearchSettings | None = None) -> list[Candidate]:
     """The k map images most similar to the query descriptor, best first.
 
-    The map's search index (``rlocs_core.search``) is built on the first query and reused,
+    The map's search index (``rlocs_core.retrieval.search``) is built on the first query and reused,
     with ``settings`` or else the ``retrieval:`` section of the recipe that built the map.
     Ties are broken by map order, so retrieval is reproducible.
     """

@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 from sklearn.cluster import DBSCAN
 
+from rlocs_core.config.recipe import ClusteringSettings
 from rlocs_core.geometry import Pose, rotation_error_deg
 from rlocs_core.localization.records import Candidate
-from rlocs_core.recipe import ClusteringSettings
 
 
 def pose_distances(poses: list[Pose], position_scale_m: float,

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from rlocs_core.config.recipe import CoarseSettings
 from rlocs_core.interfaces import PoseSolver
 from rlocs_core.localization.candidates import solve, solve_candidates
 from rlocs_core.localization.clustering import cluster_candidates, rerank
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Candidate, Correspondences, PoseFit
-from rlocs_core.recipe import CoarseSettings
-from rlocs_core.scene_map import SceneMap
+from rlocs_core.maps.scene_map import SceneMap
 
 
 @dataclass

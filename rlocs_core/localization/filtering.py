@@ -8,7 +8,7 @@ from rlocs_core.geometry import Pose
 from rlocs_core.interfaces import FilterContext, ObservationFilter
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Correspondences
-from rlocs_core.scene_map import SceneMap
+from rlocs_core.maps.scene_map import SceneMap
 
 
 def _attributes(scene_map: SceneMap, points: np.ndarray) -> dict[str, np.ndarray]:

@@ -9,21 +9,21 @@ from typing import TypeVar
 
 import numpy as np
 
-from rlocs_core.components import Components
+from rlocs_core.config.recipe import Recipe
 from rlocs_core.errors import InputError
 from rlocs_core.geometry import Camera
-from rlocs_core.images import check_image_size, read_image
+from rlocs_core.io.images import check_image_size, read_image
+from rlocs_core.io.sessions import SessionImage
 from rlocs_core.localization.candidates import CandidateMatcher, retrieve
 from rlocs_core.localization.coarse import coarse_pose
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Inliers, PoseFit, QueryResult
 from rlocs_core.localization.refinement import Refiner
 from rlocs_core.mapping.observation_constraints import sample_labels
+from rlocs_core.maps.scene_map import SceneMap
 from rlocs_core.point_attributes import SEMANTIC_LABEL
-from rlocs_core.recipe import Recipe
-from rlocs_core.registry import Registry
-from rlocs_core.scene_map import SceneMap
-from rlocs_core.sessions import SessionImage
+from rlocs_core.registry.components import Components
+from rlocs_core.registry.discovery import Registry
 
 # What must agree between the map and the recipe for their features to be comparable.
 _FEATURE_STAGES = ("local_feature", "global_descriptor")

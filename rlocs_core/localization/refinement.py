@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rlocs_core.config.recipe import RefinementSettings
 from rlocs_core.geometry import Pose
 from rlocs_core.interfaces import ObservationFilter, PoseSolver
 from rlocs_core.localization.candidates import solve
@@ -21,8 +22,7 @@ from rlocs_core.localization.knn import guided_match, knn_match
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Correspondences, Iteration, PoseFit, Uncertainty
 from rlocs_core.localization.uncertainty import pose_uncertainty
-from rlocs_core.recipe import RefinementSettings
-from rlocs_core.scene_map import SceneMap
+from rlocs_core.maps.scene_map import SceneMap
 
 
 @dataclass

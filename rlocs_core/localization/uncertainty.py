@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from rlocs_core.config.recipe import RefinementSettings
 from rlocs_core.geometry import position_error, rotation_error_deg
 from rlocs_core.interfaces import PoseSolver
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import PoseFit, Uncertainty
-from rlocs_core.recipe import RefinementSettings
-from rlocs_core.scene_map import SceneMap
+from rlocs_core.maps.scene_map import SceneMap
 
 MIN_SUBSET = 6
 

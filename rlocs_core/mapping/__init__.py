@@ -1,7 +1,7 @@
 """Module I: a map from a mapping session with known poses.
 
 ``build`` runs the steps in order: ``extraction`` (cached by ``cache``) → image pairs
-(``rlocs_core.retrieval``) → matches checked by ``two_view`` against the known epipolar
+(``rlocs_core.retrieval.pairs``) → matches checked by ``two_view`` against the known epipolar
 geometry → ``triangulation`` → ``observation_constraints`` (the per-point attributes).
 """
 

@@ -16,25 +16,14 @@ from pathlib import Path
 import numpy as np
 
 from rlocs_core import __version__
-from rlocs_core.components import Components
+from rlocs_core.config.recipe import Recipe, recipe_snapshot, snapshot_to_yaml
 from rlocs_core.errors import InputError
-from rlocs_core.executor import Executor, Task
+from rlocs_core.execution.executor import Executor, Task
+from rlocs_core.execution.outputs import atomic_directory, check_output_directory
 from rlocs_core.features import Features, Matches
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.interfaces import GlobalDescriptor, Matcher, Segmenter
-from rlocs_core.map_features import descriptors_at
-from rlocs_core.mapping.cache import FeatureCache
-from rlocs_core.mapping.extraction import extract_features
-from rlocs_core.mapping.observation_constraints import point_attributes, sample_labels
-from rlocs_core.mapping.triangulation import TriangulatedPoints, TriangulationInput, triangulate
-from rlocs_core.mapping.two_view import epipolar_inliers
-from rlocs_core.outputs import atomic_directory, check_output_directory
-from rlocs_core.point_attributes import SEMANTIC_LABEL, TRACK_LENGTH
-from rlocs_core.recipe import Recipe, recipe_snapshot, snapshot_to_yaml
-from rlocs_core.registry import Registry, default_registry
-from rlocs_core.retrieval import ordered_descriptors, pose_proximity_pairs, retrieval_pairs
-from rlocs_core.scene_map import DESCRIPTOR_DTYPE_KEY, MapImage, SceneMap, Tracks
-from rlocs_core.sessions import (
+from rlocs_core.io.sessions import (
     IMAGES_DIR,
     TRAJECTORIES_FILE,
     Session,
@@ -42,6 +31,17 @@ from rlocs_core.sessions import (
     read_session,
     read_session_image,
 )
+from rlocs_core.mapping.cache import FeatureCache
+from rlocs_core.mapping.extraction import extract_features
+from rlocs_core.mapping.observation_constraints import point_attributes, sample_labels
+from rlocs_core.mapping.triangulation import TriangulatedPoints, TriangulationInput, triangulate
+from rlocs_core.mapping.two_view import epipolar_inliers
+from rlocs_core.maps.map_features import descriptors_at
+from rlocs_core.maps.scene_map import DESCRIPTOR_DTYPE_KEY, MapImage, SceneMap, Tracks
+from rlocs_core.point_attributes import SEMANTIC_LABEL, TRACK_LENGTH
+from rlocs_core.registry.components import Components
+from rlocs_core.registry.discovery import Registry, default_registry
+from rlocs_core.retrieval.pairs import ordered_descriptors, pose_proximity_pairs, retrieval_pairs
 
 # Poses of the right convention explain 7-70x more verified matches than their inverses
 # (Strecha scenes, synthetic street), so inverses explaining twice as many is a clear sign

@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from rlocs_core.digests import file_digest
 from rlocs_core.errors import DamagedCacheWarning
 from rlocs_core.features import DescriptorMetric, Features
 from rlocs_core.interfaces import Plugin
+from rlocs_core.registry.digests import file_digest
 
 _ARRAYS = ("keypoints", "scores", "descriptors")
 

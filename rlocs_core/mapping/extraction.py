@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from rlocs_core.executor import Executor, Task
+from rlocs_core.execution.executor import Executor, Task
 from rlocs_core.features import Features
 from rlocs_core.interfaces import LocalFeature
+from rlocs_core.io.sessions import SessionImage, read_session_image
 from rlocs_core.mapping.cache import FeatureCache
-from rlocs_core.sessions import SessionImage, read_session_image
 
 
 class FeatureExtraction(Task[list[SessionImage], list[Features]]):

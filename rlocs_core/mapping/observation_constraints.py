@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from rlocs_core.maps.scene_map import Tracks
 from rlocs_core.point_attributes import (
     CONE_APERTURE_DEG,
     DESCRIPTOR_SOURCE,
@@ -27,7 +28,6 @@ from rlocs_core.point_attributes import (
     SEMANTIC_VOTE_SHARE,
     TRACK_LENGTH,
 )
-from rlocs_core.scene_map import Tracks
 
 # Bounds the (points, track, D) blocks of the medoid search to about 64 MB of float64.
 _MEDOID_BLOCK_ELEMENTS = 1 << 16

@@ -24,11 +24,11 @@ import yaml
 from tqdm import tqdm
 
 from rlocs_core import __version__
+from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import InputError, OutputError, PluginError, RecipeError
+from rlocs_core.execution.outputs import atomic_directory, write_json, write_text
 from rlocs_core.interfaces import Segmenter
-from rlocs_core.outputs import atomic_directory, write_json, write_text
-from rlocs_core.recipe import load_recipe
-from rlocs_core.registry import default_registry
+from rlocs_core.registry.discovery import default_registry
 from rlocs_core.segmentation.datasets import IMAGE_SUFFIX, Sample, find_samples, read_sample
 from rlocs_core.segmentation.labels import colour_labels
 from rlocs_core.segmentation.metrics import (
@@ -75,7 +75,7 @@ def parse_segmenter_spec(spec: str) -> tuple[str, dict[str, Any]]:
 
 def candidates(recipes: list[Path], specs: list[str], overrides: list[str]) -> list[Candidate]:
     """The rows to evaluate: each recipe's segmenter (``overrides`` applied), each spec."""
-    from rlocs_core.workflows import resolve_recipe_path  # the CLI's module: import late
+    from rlocs_core.cli.workflows import resolve_recipe_path  # the CLI's module: import late
 
     if not recipes and not specs:
         raise RecipeError("rlocs evaluate segmentation: name what to evaluate with --recipe "
@@ -217,7 +217,7 @@ def evaluate_segmentation(candidates_: list[Candidate], data: Path, split: str =
 
 
 def command_evaluate_segmentation(args: Any) -> None:
-    """The handler of ``rlocs evaluate segmentation`` (see ``rlocs_core.cli``)."""
+    """The handler of ``rlocs evaluate segmentation`` (see ``rlocs_core.cli.main``)."""
     found = candidates(args.recipes, args.segmenters, args.overrides)
     rows = evaluate_segmentation(found, args.data, args.split, args.out, args.colour_labels,
                                  args.timing_repeats, args.limit, show_progress=not args.quiet)

@@ -27,7 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from tqdm import tqdm
 
 from rlocs_core.errors import InputError, RecipeError
-from rlocs_core.outputs import MARKER, MARKER_TEXT, check_output_directory, write_json
+from rlocs_core.execution.outputs import MARKER, MARKER_TEXT, check_output_directory, write_json
 from rlocs_core.segmentation.bisenetv2 import (
     BiSeNetV2,
     BiSeNetV2Config,
@@ -281,7 +281,7 @@ def train_segmenter(data: Sequence[Path], out: Path, config: TrainingConfig,
     """Train on the samples of every ``data`` directory into ``out`` (resuming a run found
     there) and return the path of the final ``model.pt``. ``on_iteration(iteration, loss)``
     is called after every step and after its checkpoint, if one is due."""
-    from rlocs_core.devices import choose_device
+    from rlocs_core.registry.devices import choose_device
 
     samples = [sample for root in data for sample in find_samples(Path(root), config.split)]
     out = prepare_output(Path(out), [Path(root) for root in data])

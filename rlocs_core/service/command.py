@@ -8,13 +8,13 @@ from typing import Any
 import uvicorn
 from pydantic import ValidationError
 
+from rlocs_core.cli.workflows import _localize_recipe
+from rlocs_core.config.validation import format_validation_error
 from rlocs_core.errors import InputError
 from rlocs_core.service.app import create_app
 from rlocs_core.service.loading import load_service
 from rlocs_core.service.server import uvicorn_config
 from rlocs_core.service.settings import ServiceSettings, read_token
-from rlocs_core.validation import format_validation_error
-from rlocs_core.workflows import _localize_recipe
 
 
 def settings_from_args(args: Any) -> ServiceSettings:

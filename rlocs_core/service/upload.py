@@ -14,7 +14,9 @@ import numpy as np
 from fastapi import UploadFile
 
 from rlocs_core.geometry import Camera
-from rlocs_core.images import _looks_complete  # one definition of "complete" for files and uploads
+from rlocs_core.io.images import (
+    _looks_complete,  # one definition of "complete" for files and uploads
+)
 from rlocs_core.service.errors import RequestError, field_error
 
 IMAGE_FIELD = "image"
@@ -67,7 +69,7 @@ def read_header(data: bytes, max_pixels: int) -> ImageHeader:
 
 
 def decode(data: bytes, header: ImageHeader) -> np.ndarray:
-    """RGB uint8 pixels, decoded by OpenCV as ``rlocs_core.images.read_image`` does."""
+    """RGB uint8 pixels, decoded by OpenCV as ``rlocs_core.io.images.read_image`` does."""
     array = np.frombuffer(data, np.uint8)
     if not _looks_complete(array):
         raise _damaged(f"the {header.format} is truncated (its end marker is missing): the "

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rlocs_core.outputs import atomic_directory
+from rlocs_core.execution.outputs import atomic_directory
 from rlocs_core.synthetic.appearance import day_query_image, night_image
 from rlocs_core.synthetic.camera import PinholeCamera
 from rlocs_core.synthetic.config import SyntheticSceneConfig

@@ -16,7 +16,7 @@ import kapture.io.csv as kapture_csv
 import numpy as np
 
 from rlocs_core.geometry import Pose
-from rlocs_core.sessions import trajectories_to_kapture
+from rlocs_core.io.sessions import trajectories_to_kapture
 from rlocs_core.synthetic.camera import PinholeCamera
 
 SENSOR_ID = "cam"

@@ -294,7 +294,7 @@ def _matcher_feature_params(cls: type[Matcher]) -> tuple[str, dict[str, Any] | s
     """The local feature a matcher's contract runs on, the first it declares in
     ``accepts_features`` (SIFT for one that takes any), and that feature's
     ``contract_params()``: the params, or why it cannot be built here (a str)."""
-    from rlocs_core.registry import default_registry
+    from rlocs_core.registry.discovery import default_registry
 
     name = cls.accepts_features[0] if cls.accepts_features else "sift"
     return name, default_registry().get("local_feature", name).cls.contract_params()
@@ -302,7 +302,7 @@ def _matcher_feature_params(cls: type[Matcher]) -> tuple[str, dict[str, Any] | s
 
 def matcher_contract_feature(plugin: Matcher) -> LocalFeature:
     """The local feature a matcher's contract runs on (see ``_matcher_feature_params``)."""
-    from rlocs_core.registry import default_registry
+    from rlocs_core.registry.discovery import default_registry
 
     name, params = _matcher_feature_params(type(plugin))
     if isinstance(params, str):

@@ -8,30 +8,30 @@ from pathlib import Path
 from typing import Any
 
 from rlocs_core import __version__
-from rlocs_core.errors import InputError, RecipeError, RlocsError
-from rlocs_core.evaluation import Evaluation, evaluate
-from rlocs_core.mapping import build_map
-from rlocs_core.mapping.cache import default_cache_dir
-from rlocs_core.outputs import (
-    atomic_directory,
-    check_output_directory,
-    write_json,
-    write_text,
-)
-from rlocs_core.query_session import SUMMARY, TRAJECTORIES, LocalizationRun, localize_session
-from rlocs_core.recipe import (
+from rlocs_core.config.catalog import DEFAULT_RECIPE as DEFAULT_RECIPE  # re-exported (cli)
+from rlocs_core.config.catalog import SHIPPED_RECIPES_DIR, resolve_recipe_path
+from rlocs_core.config.recipe import (
     PAPER_THRESHOLDS,
     Recipe,
     load_recipe,
     recipe_snapshot,
     snapshot_to_yaml,
 )
-from rlocs_core.recipe_catalog import DEFAULT_RECIPE as DEFAULT_RECIPE  # re-exported (cli)
-from rlocs_core.recipe_catalog import SHIPPED_RECIPES_DIR, resolve_recipe_path
-from rlocs_core.registry import default_registry
-from rlocs_core.report import ReportRow, format_table
-from rlocs_core.scene_map import RECIPE_SNAPSHOT
-from rlocs_core.sessions import read_session, read_trajectories
+from rlocs_core.errors import InputError, RecipeError, RlocsError
+from rlocs_core.evaluation.recall import Evaluation, evaluate
+from rlocs_core.evaluation.tables import ReportRow, format_table
+from rlocs_core.execution.outputs import (
+    atomic_directory,
+    check_output_directory,
+    write_json,
+    write_text,
+)
+from rlocs_core.io.sessions import read_session, read_trajectories
+from rlocs_core.localization.session import SUMMARY, TRAJECTORIES, LocalizationRun, localize_session
+from rlocs_core.mapping import build_map
+from rlocs_core.mapping.cache import default_cache_dir
+from rlocs_core.maps.scene_map import RECIPE_SNAPSHOT
+from rlocs_core.registry.discovery import default_registry
 
 RECIPES_DIR = SHIPPED_RECIPES_DIR  # the shipped recipes, found by name: recipe_catalog.py
 # `rlocs demo --small`: the scene of the tests' small street, for a quick check.

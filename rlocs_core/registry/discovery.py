@@ -10,9 +10,9 @@ import pluggy
 from pydantic import ValidationError
 
 from rlocs_core import hookspecs
+from rlocs_core.config.validation import format_validation_error
 from rlocs_core.errors import PluginError
 from rlocs_core.interfaces import PLUGIN_KINDS, Plugin
-from rlocs_core.validation import format_validation_error
 
 ENTRY_POINT_GROUP = "rlocs"
 

@@ -25,8 +25,8 @@ from typing import Any
 
 import torch
 
-from rlocs_core.digests import file_digest
 from rlocs_core.errors import InputError
+from rlocs_core.registry.digests import file_digest
 
 WEIGHTS_ENV = "RLOCS_WEIGHTS"
 

@@ -14,8 +14,8 @@ from typing import Any
 
 from rlocs_core import __version__
 from rlocs_core.errors import InputError
-from rlocs_core.outputs import write_json, write_text
-from rlocs_core.retrieval_evaluation import (
+from rlocs_core.execution.outputs import write_json, write_text
+from rlocs_core.retrieval.revisited import (
     KAPPAS,
     ProtocolResult,
     evaluate_revisited,

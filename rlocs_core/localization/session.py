@@ -16,22 +16,27 @@ import kapture.io.csv as kcsv
 import numpy as np
 
 from rlocs_core import __version__
-from rlocs_core.executor import Executor, Task
+from rlocs_core.config.recipe import Recipe, recipe_snapshot, snapshot_to_yaml
+from rlocs_core.execution.executor import Executor, Task
+from rlocs_core.execution.journal import Journal, digest
+from rlocs_core.execution.outputs import (
+    atomic_directory,
+    check_output_directory,
+    write_json,
+    write_text,
+)
 from rlocs_core.geometry import Pose
-from rlocs_core.journal import Journal, digest
-from rlocs_core.localization import Localizer, QueryResult
-from rlocs_core.mapping.cache import source_digest
-from rlocs_core.outputs import atomic_directory, check_output_directory, write_json, write_text
-from rlocs_core.recipe import Recipe, recipe_snapshot, snapshot_to_yaml
-from rlocs_core.registry import Registry, default_registry
-from rlocs_core.scene_map import load_map
-from rlocs_core.sessions import (
+from rlocs_core.io.sessions import (
     RecordKey,
     Session,
     SessionImage,
     read_session,
     trajectories_to_kapture,
 )
+from rlocs_core.localization import Localizer, QueryResult
+from rlocs_core.mapping.cache import source_digest
+from rlocs_core.maps.scene_map import load_map
+from rlocs_core.registry.discovery import Registry, default_registry
 
 TRAJECTORIES = "trajectories.txt"
 LTVL_RESULTS = "results_ltvl.txt"

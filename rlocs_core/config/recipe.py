@@ -25,11 +25,11 @@ from pydantic import (
 )
 
 from rlocs_core import __version__
+from rlocs_core.config.catalog import shipped_recipe
+from rlocs_core.config.validation import format_validation_error
 from rlocs_core.errors import PluginError, RecipeError
-from rlocs_core.recipe_catalog import shipped_recipe
-from rlocs_core.registry import Registry, default_registry
-from rlocs_core.search import SearchSettings
-from rlocs_core.validation import format_validation_error
+from rlocs_core.registry.discovery import Registry, default_registry
+from rlocs_core.retrieval.search import SearchSettings
 
 PAPER_THRESHOLDS: list[tuple[float, float]] = [(0.25, 2.0), (0.5, 5.0), (5.0, 10.0)]
 
@@ -196,7 +196,7 @@ class Recipe(_Strict):
     observation_filters: list[Component] = Field(default_factory=list)
     mapping: MappingSettings = Field(default_factory=MappingSettings)
     localization: LocalizationSettings = Field(default_factory=LocalizationSettings)
-    # Nearest-neighbour search of mapping pairs and query retrieval (rlocs_core/search.py).
+    # Nearest-neighbour search of mapping pairs and query retrieval (retrieval/search.py).
     retrieval: SearchSettings = Field(default_factory=SearchSettings)
     evaluation: EvaluationSettings = Field(default_factory=EvaluationSettings)
     execution: ExecutionSettings = Field(default_factory=ExecutionSettings)

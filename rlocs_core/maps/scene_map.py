@@ -19,18 +19,18 @@ import kapture.io.features as kfeatures
 import numpy as np
 
 from rlocs_core.errors import InputError
+from rlocs_core.execution.outputs import MARKER, write_json, write_text
 from rlocs_core.features import Features
 from rlocs_core.geometry import Camera, Pose
-from rlocs_core.map_features import (
+from rlocs_core.io.sessions import RECORDS_FILE, RecordKey, read_session, trajectories_to_kapture
+from rlocs_core.maps.map_features import (
     DESCRIPTOR_DTYPES,
     FeatureFiles,
     MapFeatures,
     descriptors_at,
     feature_dimension,
 )
-from rlocs_core.outputs import MARKER, write_json, write_text
 from rlocs_core.point_attributes import DESCRIPTOR_SOURCE, TRACK_LENGTH
-from rlocs_core.sessions import RECORDS_FILE, RecordKey, read_session, trajectories_to_kapture
 
 # 2: cone_aperture_deg, semantic votes, descriptor_source; 3: tracks.npy, descriptor_dtype
 MAP_FORMAT_VERSION = 3
@@ -96,7 +96,7 @@ class SceneMap:
     ``point_ids[name][k]`` is the 3D point observed by keypoint k of image ``name``, or -1.
     ``point_attributes`` holds per-point arrays (observation constraints, errors), aligned
     with ``points3d``. A loaded map's ``features`` are read from its directory on access
-    (:class:`~rlocs_core.map_features.MapFeatures`).
+    (:class:`~rlocs_core.maps.map_features.MapFeatures`).
     """
 
     images: list[MapImage]

@@ -8,13 +8,13 @@ import numpy as np
 
 from rlocs_core.errors import PluginError
 from rlocs_core.geometry import Pose
-from rlocs_core.search import SearchIndex, SearchSettings
+from rlocs_core.retrieval.search import SearchIndex, SearchSettings
 
 
 def top_k(queries: np.ndarray, database: np.ndarray, k: int,
           settings: SearchSettings | None = None) -> np.ndarray:
     """(Q, min(k, N)) database indices by decreasing inner product (cosine similarity of
-    unit vectors); ties by database order, reproducibly (``rlocs_core.search``)."""
+    unit vectors); ties by database order, reproducibly (``rlocs_core.retrieval.search``)."""
     return SearchIndex(database, settings).search(queries, k)[1]
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rlocs_core.evaluation import Evaluation
+from rlocs_core.evaluation.recall import Evaluation
 
 
 @dataclass(frozen=True)

@@ -27,18 +27,18 @@ import torchvision
 from tqdm import tqdm
 
 from rlocs_core import __version__
-from rlocs_core.devices import choose_device
 from rlocs_core.errors import InputError
-from rlocs_core.outputs import MARKER, MARKER_TEXT, check_output_directory, write_json
-from rlocs_core.retrieval_training.data import Augmentation, ImageStore, TrainingSet, batch_tensor
-from rlocs_core.retrieval_training.losses import ArcFaceHead
-from rlocs_core.retrieval_training.network import (
+from rlocs_core.execution.outputs import MARKER, MARKER_TEXT, check_output_directory, write_json
+from rlocs_core.registry.devices import choose_device
+from rlocs_core.registry.weights import load_checkpoint
+from rlocs_core.retrieval.training.data import Augmentation, ImageStore, TrainingSet, batch_tensor
+from rlocs_core.retrieval.training.losses import ArcFaceHead
+from rlocs_core.retrieval.training.network import (
     NetworkConfig,
     ResNetGeM,
     atomic_torch_save,
     save_network,
 )
-from rlocs_core.weights import load_checkpoint
 
 STATE_FILE = "training_state.pt"
 WEIGHTS_FILE = "resnet_gem.pt"

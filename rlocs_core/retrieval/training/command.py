@@ -52,12 +52,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def command_train_retrieval(args: Any) -> None:
     """Train ResNet-GeM with the ArcFace loss on the CSV (or scenes) given."""
-    from rlocs_core.retrieval_training.data import (
+    from rlocs_core.retrieval.training.data import (
         read_training_csv,
         scenes_training_set,
         write_plain_csv,
     )
-    from rlocs_core.retrieval_training.training import (
+    from rlocs_core.retrieval.training.training import (
         TrainingConfig,
         iterations_for_epochs,
         train,

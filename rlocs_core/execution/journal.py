@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from rlocs_core.errors import DamagedCacheWarning, OutputError
-from rlocs_core.outputs import write_text
+from rlocs_core.execution.outputs import write_text
 
 
 def digest(value: Any) -> str:

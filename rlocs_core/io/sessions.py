@@ -14,7 +14,7 @@ import numpy as np
 
 from rlocs_core.errors import InputError
 from rlocs_core.geometry import Camera, Pose
-from rlocs_core.images import check_image_size, read_image
+from rlocs_core.io.images import check_image_size, read_image
 
 SENSORS_FILE = Path("sensors") / "sensors.txt"
 RECORDS_FILE = Path("sensors") / "records_camera.txt"

@@ -19,7 +19,7 @@ from tqdm import tqdm
 from rlocs_core.interfaces import Plugin
 
 if TYPE_CHECKING:
-    from rlocs_core.recipe import ExecutionSettings
+    from rlocs_core.config.recipe import ExecutionSettings
 
 Item = TypeVar("Item")
 Result = TypeVar("Result")
@@ -120,7 +120,7 @@ class Executor:
 
     def _completed(self, work: Work, items: list[Item]) -> Iterator[tuple[int, Result]]:
         if isinstance(work, Task) and self.backend == "ray" and items:
-            from rlocs_core.ray_backend import ray_map  # Ray is an optional extra
+            from rlocs_core.execution.ray_backend import ray_map  # Ray is an optional extra
 
             yield from ray_map(work, items, self.workers, self.address)
             return

@@ -141,7 +141,7 @@ def read_network_config(payload: Any, path: Path) -> NetworkConfig:
 
 def load_network(path: Path) -> ResNetGeM:
     """The network of a checkpoint written by :func:`save_network`, loaded strictly."""
-    from rlocs_core.weights import load_checkpoint, load_state_dict_strictly
+    from rlocs_core.registry.weights import load_checkpoint, load_state_dict_strictly
 
     payload = load_checkpoint(Path(path))
     network = ResNetGeM(read_network_config(payload, Path(path)))

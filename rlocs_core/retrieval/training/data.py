@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from rlocs_core.errors import InputError
-from rlocs_core.images import read_image
+from rlocs_core.io.images import read_image
 
 GLDV2_TRAIN_HEADER = ["id", "url", "landmark_id"]
 GLDV2_CLEAN_HEADER = ["landmark_id", "images"]

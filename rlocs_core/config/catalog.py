@@ -14,7 +14,7 @@ from typing import Any
 
 import yaml
 
-SHIPPED_RECIPES_DIR = Path(__file__).resolve().parent / "recipes"
+SHIPPED_RECIPES_DIR = Path(__file__).resolve().parents[1] / "recipes"
 DEFAULT_RECIPE = SHIPPED_RECIPES_DIR / "default.yaml"
 
 

@@ -14,7 +14,7 @@ from types import ModuleType
 from typing import Any, TypeVar
 
 from rlocs_core.errors import RecipeError
-from rlocs_core.executor import Task
+from rlocs_core.execution.executor import Task
 
 Item = TypeVar("Item")
 Result = TypeVar("Result")

@@ -11,7 +11,7 @@ import numpy as np
 
 from rlocs_core.errors import InputError
 from rlocs_core.geometry import Pose, position_error, rotation_error_deg
-from rlocs_core.sessions import RecordKey
+from rlocs_core.io.sessions import RecordKey
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from rlocs_core.config.recipe import (
+    COMPONENT_KINDS,
+    FILTER_KIND,
+    Recipe,
+    build_component,
+    build_filters,
+)
 from rlocs_core.interfaces import (
     GlobalDescriptor,
     LocalFeature,
@@ -13,14 +20,7 @@ from rlocs_core.interfaces import (
     PoseSolver,
     Segmenter,
 )
-from rlocs_core.recipe import (
-    COMPONENT_KINDS,
-    FILTER_KIND,
-    Recipe,
-    build_component,
-    build_filters,
-)
-from rlocs_core.registry import Registry, default_registry
+from rlocs_core.registry.discovery import Registry, default_registry
 
 
 @dataclass

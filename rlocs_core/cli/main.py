@@ -11,11 +11,8 @@ from pathlib import Path
 from typing import Any
 
 from rlocs_core import __version__
-from rlocs_core.errors import RlocsError
-from rlocs_core.recipe_catalog import command_recipe_list
-from rlocs_core.retrieval_evaluation_command import command_evaluate_retrieval
-from rlocs_core.segmentation.evaluate import command_evaluate_segmentation
-from rlocs_core.workflows import (
+from rlocs_core.cli.evaluate_retrieval import command_evaluate_retrieval
+from rlocs_core.cli.workflows import (
     DEFAULT_RECIPE,
     command_demo,
     command_evaluate,
@@ -25,6 +22,9 @@ from rlocs_core.workflows import (
     command_recipe_check,
     command_run,
 )
+from rlocs_core.config.catalog import command_recipe_list
+from rlocs_core.errors import RlocsError
+from rlocs_core.segmentation.evaluate import command_evaluate_segmentation
 
 
 def _deferred(module: str, function: str) -> Callable[[Any], Any]:
@@ -261,7 +261,7 @@ def _add_training_commands(add_command: Callable[..., argparse.ArgumentParser]) 
 
 
 def _add_train_retrieval(kinds: Any) -> None:
-    from rlocs_core.retrieval_training.command import add_arguments
+    from rlocs_core.retrieval.training.command import add_arguments
 
     retrieval = kinds.add_parser(
         "retrieval", help="train the ResNet-GeM-ArcFace global descriptor",
@@ -269,7 +269,7 @@ def _add_train_retrieval(kinds: Any) -> None:
                     "Landmarks v2 publishes it, or on scene folders (docs/retrieval.md).",
     )
     add_arguments(retrieval)
-    retrieval.set_defaults(handler=_deferred("rlocs_core.retrieval_training.command",
+    retrieval.set_defaults(handler=_deferred("rlocs_core.retrieval.training.command",
                                              "command_train_retrieval"))
 
 

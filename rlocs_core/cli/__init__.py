@@ -1,0 +1,2 @@
+"""The `rlocs` command: argument parsing and one module per group of commands.
+"""

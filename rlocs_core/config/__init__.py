@@ -1,0 +1,3 @@
+"""Recipes: the pydantic models of every stage's settings, `extends:` and `--set`, the shipped
+catalogue, validation messages. Imports neither the registry nor pluggy.
+"""

@@ -1,0 +1,2 @@
+"""Localization errors, recall at thresholds, and the paper's table rows.
+"""

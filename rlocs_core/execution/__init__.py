@@ -1,0 +1,2 @@
+"""How work runs: the executor (serial, threads, Ray), the resumable journal, atomic outputs.
+"""

@@ -1,0 +1,2 @@
+"""Kapture sessions and images, each failure named.
+"""

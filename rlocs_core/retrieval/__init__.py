@@ -1,0 +1,3 @@
+"""Global retrieval: mapping pairs and query retrieval, the faiss search, the revisited
+Oxford/Paris protocol, training.
+"""
