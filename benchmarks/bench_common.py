@@ -12,13 +12,14 @@ from typing import Any
 import numpy as np
 
 from rlocs_core import __version__
-from rlocs_core.config.recipe import Recipe, load_recipe
+from rlocs_core.config.recipe import Recipe
 from rlocs_core.evaluation.recall import Evaluation, evaluate
 from rlocs_core.evaluation.tables import ReportRow, format_table
 from rlocs_core.geometry import Pose, position_error, rotation_error_deg
 from rlocs_core.io.sessions import read_session, read_trajectories
 from rlocs_core.localization.session import QUERY_RECORDS, localize_session
 from rlocs_core.mapping import build_map
+from rlocs_core.registry.recipes import load_recipe
 
 REPO = Path(__file__).resolve().parents[1]
 RECIPES = REPO / "recipes"

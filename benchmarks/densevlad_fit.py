@@ -28,7 +28,6 @@ import numpy as np
 from bench_common import RECIPES, STRECHA, write_results
 from threadpoolctl import threadpool_limits
 
-from rlocs_core.config.recipe import load_recipe
 from rlocs_core.execution.executor import Executor
 from rlocs_core.hookspecs import hookimpl
 from rlocs_core.interfaces import GlobalDescriptor
@@ -36,6 +35,7 @@ from rlocs_core.io.sessions import read_session
 from rlocs_core.mapping import build_map
 from rlocs_core.mapping.build import _global_descriptors
 from rlocs_core.registry.discovery import Registry
+from rlocs_core.registry.recipes import load_recipe
 from rlocs_plugins.densevlad import DenseVLAD
 
 RESULTS = Path(__file__).resolve().parent / "results" / "densevlad_fit.json"

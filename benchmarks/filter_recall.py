@@ -25,10 +25,10 @@ from rlocs_core.localization.filtering import in_view, select_points
 from rlocs_core.localization.knn import knn_match
 from rlocs_core.localization.query import Query
 from rlocs_core.mapping import build_map
-from rlocs_core.mapping.observation_constraints import sample_labels
 from rlocs_core.maps.scene_map import SceneMap, load_map
 from rlocs_core.registry.components import Components
 from rlocs_core.registry.discovery import default_registry
+from rlocs_core.segmentation.labels import sample_labels
 from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
 
 TRUE_INLIER_PX = 4.0

@@ -24,10 +24,11 @@ import numpy as np
 from bench_common import REPO, STRECHA, STRECHA_SCENES, load_recipes, write_results
 from local_features import CPU_OVERRIDES, use_shared_weights
 
-from rlocs_core.config.recipe import build_component, recipe_snapshot
 from rlocs_core.features import Features
 from rlocs_core.io.images import read_image
 from rlocs_core.io.sessions import read_session
+from rlocs_core.registry.components import build_component
+from rlocs_core.registry.recipes import recipe_snapshot
 
 RECIPES = ["default", "sift-night", "r2d2", "aliked", "disk", "aliked-lightglue",
            "hybrid-r2d2-sift"]

@@ -31,13 +31,13 @@ import psutil
 from bench_common import PAPER_THRESHOLDS, pose_errors, write_results
 
 from rlocs_core.config.catalog import resolve_recipe_path
-from rlocs_core.config.recipe import load_recipe
 from rlocs_core.evaluation.recall import evaluate
 from rlocs_core.io.sessions import read_session, read_trajectories
 from rlocs_core.localization.candidates import map_index
 from rlocs_core.localization.localizer import Localizer
 from rlocs_core.maps.scene_map import load_map
 from rlocs_core.registry.discovery import default_registry
+from rlocs_core.registry.recipes import load_recipe
 
 RECIPE = "default"
 GIB = 2**30

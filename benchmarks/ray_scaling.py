@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 from bench_common import REPO, write_results
 
-from rlocs_core.config.recipe import load_recipe
 from rlocs_core.mapping import build_map
+from rlocs_core.registry.recipes import load_recipe
 from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
 
 STAGES = ("extraction", "global_descriptors", "matching", "triangulation")

@@ -20,7 +20,8 @@ import faiss
 import numpy as np
 from bench_common import write_results
 
-from rlocs_core.retrieval.search import SearchIndex, SearchSettings
+from rlocs_core.config.settings import SearchSettings
+from rlocs_core.retrieval.search import SearchIndex
 
 RESULTS = Path(__file__).resolve().parent / "results" / "search.json"
 KS = (1, 5, 10)

@@ -30,7 +30,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from rlocs_core.errors import PluginError
 from rlocs_core.features import Features, Matches
 from rlocs_core.interfaces import LocalFeature, Matcher
-from rlocs_core.mapping.cache import source_digest
+from rlocs_core.registry.digests import source_digest
 
 HYBRID = "hybrid"
 

@@ -66,8 +66,8 @@ def small_scene(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def small_map(small_scene, tmp_path_factory) -> Path:
     """The default recipe's map of ``small_scene``."""
-    from rlocs_core.config.recipe import load_recipe
     from rlocs_core.mapping import build_map
+    from rlocs_core.registry.recipes import load_recipe
 
     out = tmp_path_factory.mktemp("map") / "map"
     build_map(load_recipe(DEFAULT_RECIPE), small_scene / "mapping", out, None, show_progress=False)

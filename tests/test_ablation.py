@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from rlocs_core.ablation.cells import OK
+from rlocs_core.ablation.evaluator import OK
 from rlocs_core.ablation.plan import make_plan
 from rlocs_core.ablation.spec import load_spec
 from rlocs_core.ablation.table import Entry, _mark_best

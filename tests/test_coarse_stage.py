@@ -4,7 +4,7 @@ every defined outcome (single candidate, ties, all failing, all noise)."""
 import numpy as np
 import pytest
 
-from rlocs_core.config.recipe import ClusteringSettings, CoarseSettings
+from rlocs_core.config.settings import ClusteringSettings, CoarseSettings
 from rlocs_core.features import Features
 from rlocs_core.geometry import Camera, Pose, position_error
 from rlocs_core.localization.candidates import solve

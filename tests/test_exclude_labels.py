@@ -4,11 +4,11 @@ classes), from the synthetic street's label images."""
 import numpy as np
 import pytest
 
-from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import RecipeError
 from rlocs_core.mapping import build_map
 from rlocs_core.maps.scene_map import load_map
 from rlocs_core.point_attributes import SEMANTIC_LABEL, TRACK_LENGTH
+from rlocs_core.registry.recipes import load_recipe
 from tests.conftest import REPO
 
 

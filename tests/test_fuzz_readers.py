@@ -15,7 +15,6 @@ import yaml
 from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
-from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import InputError, RecipeError
 from rlocs_core.io.sessions import (
     RECORDS_FILE,
@@ -24,6 +23,7 @@ from rlocs_core.io.sessions import (
     read_session,
     read_trajectories,
 )
+from rlocs_core.registry.recipes import load_recipe
 
 from .conftest import DEFAULT_RECIPE
 

@@ -10,7 +10,6 @@ import pytest
 import yaml
 from threadpoolctl import threadpool_limits
 
-from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import PluginError
 from rlocs_core.execution.executor import Executor
 from rlocs_core.hookspecs import hookimpl
@@ -18,6 +17,7 @@ from rlocs_core.interfaces import GlobalDescriptor
 from rlocs_core.io.sessions import read_session
 from rlocs_core.mapping import build
 from rlocs_core.registry.discovery import Registry
+from rlocs_core.registry.recipes import load_recipe
 from rlocs_core.retrieval.pairs import ordered_descriptors
 from rlocs_core.testing.contracts import textured_image
 from rlocs_plugins.densevlad import DenseVLAD, DenseVladParams, DescriptorReservoir

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from rlocs_core.ablation.cells import OK, Outcome
+from rlocs_core.ablation.evaluator import OK, Outcome
 from rlocs_core.ablation.runner import CellRecord
 from rlocs_core.cli.main import main
 from rlocs_core.execution.outputs import write_json

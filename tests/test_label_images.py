@@ -7,14 +7,14 @@ import cv2
 import numpy as np
 import pytest
 
-from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import InputError, PluginError
 from rlocs_core.io.images import read_image
 from rlocs_core.mapping import build_map
-from rlocs_core.mapping.observation_constraints import sample_labels
 from rlocs_core.maps.scene_map import load_map
 from rlocs_core.point_attributes import SEMANTIC_LABEL, SEMANTIC_VOTE_SHARE
 from rlocs_core.registry.discovery import default_registry
+from rlocs_core.registry.recipes import load_recipe
+from rlocs_core.segmentation.labels import sample_labels
 from rlocs_core.testing import check_segmenter
 from rlocs_plugins.label_images import placeholder_values
 from tests.conftest import DEFAULT_RECIPE, SHARED

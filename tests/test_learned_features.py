@@ -11,10 +11,10 @@ import pytest
 import torch
 from torch import nn
 
-from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import InputError, PluginError
 from rlocs_core.registry.components import Components
 from rlocs_core.registry.devices import choose_device
+from rlocs_core.registry.recipes import load_recipe
 from rlocs_core.registry.weights import WeightsFile, resolve_weights
 from rlocs_core.testing import ContractError, check_local_feature, textured_image
 from rlocs_plugins.kornia_features import Aliked, Disk

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import torch
 
-from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import InputError, RecipeError
 from rlocs_core.execution.executor import Executor
 from rlocs_core.features import Features
@@ -16,6 +15,7 @@ from rlocs_core.mapping.cache import FeatureCache
 from rlocs_core.mapping.extraction import extract_features
 from rlocs_core.maps.scene_map import load_map
 from rlocs_core.registry.discovery import default_registry
+from rlocs_core.registry.recipes import load_recipe
 from rlocs_core.testing import contract_instance
 from rlocs_plugins.kornia_features import Aliked
 from rlocs_plugins.lightglue import LightGlueAliked

@@ -6,7 +6,6 @@ import pytest
 from rlocs_core.mapping.observation_constraints import (
     descriptor_medoids,
     point_attributes,
-    sample_labels,
     semantic_votes,
     visibility_cones,
 )
@@ -22,6 +21,7 @@ from rlocs_core.point_attributes import (
     SEMANTIC_VOTE_SHARE,
     TRACK_LENGTH,
 )
+from rlocs_core.segmentation.labels import sample_labels
 
 
 def tracks_of(point: list[int], image: list[int], keypoint: list[int] | None = None) -> Tracks:

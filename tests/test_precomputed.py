@@ -222,8 +222,8 @@ def precomputed_scene(small_scene, tmp_path_factory) -> tuple[Path, Path, Path, 
 
 @pytest.fixture(scope="module")
 def precomputed_map(small_scene, precomputed_scene) -> Path:
-    from rlocs_core.config.recipe import load_recipe
     from rlocs_core.mapping import build_map
+    from rlocs_core.registry.recipes import load_recipe
 
     _, recipe, out, _ = precomputed_scene
     build_map(load_recipe(recipe), small_scene / "mapping", out, None, show_progress=False)
@@ -243,9 +243,9 @@ def test_a_map_is_built_from_precomputed_descriptors(precomputed_scene, precompu
 
 def test_queries_localize_with_precomputed_descriptors(small_scene, precomputed_scene,
                                                        precomputed_map):
-    from rlocs_core.config.recipe import load_recipe
     from rlocs_core.geometry import position_error
     from rlocs_core.localization.session import localize_session
+    from rlocs_core.registry.recipes import load_recipe
 
     work, recipe, _, _ = precomputed_scene
     run = localize_session(load_recipe(recipe), precomputed_map, small_scene / "query_day",

@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import RecipeError
-from rlocs_core.execution.executor import Executor, PluginBlueprint
+from rlocs_core.execution.executor import Executor
+from rlocs_core.execution.tasks import PluginBlueprint
 from rlocs_core.localization.session import (
     LTVL_RESULTS,
     QUERY_RECORDS,
@@ -29,6 +29,7 @@ from rlocs_core.mapping import build_map
 from rlocs_core.mapping.cache import FeatureCache
 from rlocs_core.mapping.extraction import FeatureExtraction
 from rlocs_core.registry.discovery import default_registry
+from rlocs_core.registry.recipes import load_recipe
 
 from .conftest import DEFAULT_RECIPE, one_thread_per_library
 from .test_resume import assert_same_map, assert_same_results, without_timings

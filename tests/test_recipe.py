@@ -3,8 +3,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from rlocs_core.config.recipe import load_recipe, recipe_snapshot, snapshot_to_yaml
+from rlocs_core.config.recipe import snapshot_to_yaml
 from rlocs_core.errors import RecipeError
+from rlocs_core.registry.recipes import load_recipe, recipe_snapshot
 
 from .conftest import DEFAULT_RECIPE, REPO
 

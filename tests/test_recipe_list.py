@@ -7,7 +7,7 @@ import yaml
 
 from rlocs_core.cli.main import main
 from rlocs_core.config.catalog import SHIPPED_RECIPES_DIR, describe, shipped_recipes
-from rlocs_core.config.recipe import load_recipe
+from rlocs_core.registry.recipes import load_recipe
 
 from .conftest import REPO
 

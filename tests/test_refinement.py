@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from rlocs_core.config.recipe import RefinementSettings, load_recipe
+from rlocs_core.config.settings import RefinementSettings
 from rlocs_core.features import Features, PoseEstimate
 from rlocs_core.geometry import Camera, Pose, position_error, rotation_error_deg
 from rlocs_core.interfaces import PoseSolver
@@ -29,6 +29,7 @@ from rlocs_core.point_attributes import (
     MEAN_DIRECTION,
 )
 from rlocs_core.registry.discovery import default_registry
+from rlocs_core.registry.recipes import load_recipe
 from tests.conftest import REPO
 
 OC_GEOMETRIC = REPO / "recipes" / "oc-geometric.yaml"

@@ -23,7 +23,6 @@ import numpy as np
 import pytest
 import yaml
 
-from rlocs_core.config.recipe import load_recipe
 from rlocs_core.errors import DamagedCacheWarning, InputError
 from rlocs_core.localization.session import (
     JOURNAL_SUFFIX,
@@ -34,6 +33,7 @@ from rlocs_core.localization.session import (
     localize_session,
 )
 from rlocs_core.maps.scene_map import FILES_KEY, MANIFEST, RECIPE_SNAPSHOT
+from rlocs_core.registry.recipes import load_recipe
 
 SUMMARY_TIMINGS = ("seconds_per_query", "seconds_per_stage", "map_load_seconds")
 KILL_TIMEOUT_S = 120

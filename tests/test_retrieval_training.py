@@ -223,9 +223,9 @@ def test_the_cli_reports_a_bad_csv_without_a_traceback(tmp_path, capsys):
 def test_trained_checkpoint_runs_end_to_end_with_whitening(trained, tmp_path, monkeypatch):
     """`rlocs run retrieval-resnet-gem-whiten` on fountain-P11 with the tiny checkpoint found
     through $RLOCS_WEIGHTS; the whitening learned at mapping time comes back from the map."""
-    from rlocs_core.config.recipe import load_recipe
     from rlocs_core.io.sessions import read_session, read_session_image
     from rlocs_core.maps.scene_map import GLOBAL_STATE, load_map
+    from rlocs_core.registry.recipes import load_recipe
     from rlocs_plugins.resnet_gem import ResNetGem
 
     out_dir, _ = trained

@@ -6,12 +6,13 @@ import faiss
 import numpy as np
 import pytest
 
-from rlocs_core.config.recipe import load_recipe
+from rlocs_core.config.settings import SearchSettings
 from rlocs_core.errors import InputError, RecipeError
 from rlocs_core.localization.candidates import map_index, retrieve
 from rlocs_core.maps.scene_map import MapImage
+from rlocs_core.registry.recipes import load_recipe
 from rlocs_core.retrieval.pairs import retrieval_pairs, top_k
-from rlocs_core.retrieval.search import SearchIndex, SearchSettings, default_nlist
+from rlocs_core.retrieval.search import SearchIndex, default_nlist
 
 from .conftest import DEFAULT_RECIPE
 

@@ -13,12 +13,12 @@ import httpx
 import numpy as np
 import pytest
 
-from rlocs_core.config.recipe import load_recipe
 from rlocs_core.geometry import Pose, position_error, rotation_error_deg
 from rlocs_core.io.sessions import SessionImage, read_session, read_trajectories
 from rlocs_core.localization import Candidate, Inliers, Localizer, QueryResult
 from rlocs_core.localization.records import Iteration, Uncertainty
 from rlocs_core.maps.scene_map import RECIPE_SNAPSHOT, load_map
+from rlocs_core.registry.recipes import load_recipe
 from rlocs_core.service import ServiceSettings, load_service
 from rlocs_core.service.schemas import (
     CandidateRecord,

@@ -8,8 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from rlocs_core import __version__
-from rlocs_core.ablation.cells import FAILED
 from rlocs_core.ablation.data import parse_bindings
+from rlocs_core.ablation.evaluator import FAILED
 from rlocs_core.ablation.plan import Plan, make_plan
 from rlocs_core.ablation.runner import CELLS, CellRecord, run_plan
 from rlocs_core.ablation.spec import load_spec

@@ -22,7 +22,7 @@ from pydantic import (
     model_validator,
 )
 
-from rlocs_core.config.recipe import PAPER_THRESHOLDS
+from rlocs_core.config.settings import PAPER_THRESHOLDS
 from rlocs_core.config.validation import format_validation_error
 from rlocs_core.datasets.night import NIGHT_PRESETS
 from rlocs_core.errors import RecipeError

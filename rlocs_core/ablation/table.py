@@ -14,8 +14,8 @@ from typing import Any
 
 import yaml
 
-from rlocs_core.ablation.cells import OK
 from rlocs_core.ablation.data import json_digest
+from rlocs_core.ablation.evaluator import OK
 from rlocs_core.ablation.plan import Plan
 from rlocs_core.ablation.runner import CellRecord
 from rlocs_core.ablation.spec import ColumnSpec

@@ -9,14 +9,9 @@ from typing import Any
 
 from rlocs_core import __version__
 from rlocs_core.config.catalog import DEFAULT_RECIPE as DEFAULT_RECIPE  # re-exported (cli)
-from rlocs_core.config.catalog import SHIPPED_RECIPES_DIR, resolve_recipe_path
-from rlocs_core.config.recipe import (
-    PAPER_THRESHOLDS,
-    Recipe,
-    load_recipe,
-    recipe_snapshot,
-    snapshot_to_yaml,
-)
+from rlocs_core.config.catalog import resolve_recipe_path
+from rlocs_core.config.recipe import Recipe, snapshot_to_yaml
+from rlocs_core.config.settings import PAPER_THRESHOLDS
 from rlocs_core.errors import InputError, RecipeError, RlocsError
 from rlocs_core.evaluation.recall import Evaluation, evaluate
 from rlocs_core.evaluation.tables import ReportRow, format_table
@@ -27,13 +22,18 @@ from rlocs_core.execution.outputs import (
     write_text,
 )
 from rlocs_core.io.sessions import read_session, read_trajectories
-from rlocs_core.localization.session import SUMMARY, TRAJECTORIES, LocalizationRun, localize_session
+from rlocs_core.localization.session import (
+    SUMMARY,
+    TRAJECTORIES,
+    LocalizationRun,
+    localization_recipe,
+    localize_session,
+)
 from rlocs_core.mapping import build_map
 from rlocs_core.mapping.cache import default_cache_dir
-from rlocs_core.maps.scene_map import RECIPE_SNAPSHOT
 from rlocs_core.registry.discovery import default_registry
+from rlocs_core.registry.recipes import load_recipe, recipe_snapshot
 
-RECIPES_DIR = SHIPPED_RECIPES_DIR  # the shipped recipes, found by name: recipe_catalog.py
 # `rlocs demo --small`: the scene of the tests' small street, for a quick check.
 SMALL_DEMO = {"width": 320, "height": 240, "num_mapping": 8, "num_query_day": 3,
               "num_query_night": 3}
@@ -47,14 +47,7 @@ def _recipe(args: Any) -> Recipe:
 
 
 def _localize_recipe(args: Any) -> Recipe:
-    """The recipe given, else the one that built the map (its snapshot in rlocs/recipe.yaml)."""
-    if args.recipe is not None:
-        return _recipe(args)
-    snapshot = Path(args.map) / RECIPE_SNAPSHOT
-    if not snapshot.is_file():
-        raise InputError(f"--map {args.map}: it has no {RECIPE_SNAPSHOT} to localize with, so it "
-                         "is not a map made by `rlocs map`; check the path, or give a recipe")
-    return load_recipe(snapshot, args.overrides)
+    return localization_recipe(Path(args.map), args.recipe, args.overrides)
 
 
 def _cache_root(args: Any) -> Path | None:

@@ -11,16 +11,10 @@ from __future__ import annotations
 import copy
 from collections.abc import Iterator
 from types import ModuleType
-from typing import Any, TypeVar
+from typing import Any
 
 from rlocs_core.errors import RecipeError
-from rlocs_core.execution.executor import Task
-
-Item = TypeVar("Item")
-Result = TypeVar("Result")
-
-# Items in flight per actor: one running, one waiting, so an actor never idles on a round trip.
-IN_FLIGHT_PER_ACTOR = 2
+from rlocs_core.execution.tasks import Item, Result, Task
 
 
 def import_ray() -> ModuleType:
@@ -62,11 +56,12 @@ class _TaskWorker:
         self.task = task
         task.prepare()
 
-    def run(self, item: Any) -> Any:
+    def run(self, indexed: tuple[int, Any]) -> tuple[int, Any]:
         # Ray hands numpy arrays over read-only, straight from its shared object store; a
         # copy gives the plugins the writable arrays they get in-process (torch.from_numpy
         # on a read-only array warns, and a write through it would corrupt the store).
-        return self.task.run(copy.deepcopy(item))
+        index, item = indexed
+        return index, self.task.run(copy.deepcopy(item))
 
 
 def ray_map(task: Task[Item, Result], items: list[Item], workers: int,
@@ -76,36 +71,26 @@ def ray_map(task: Task[Item, Result], items: list[Item], workers: int,
     actor_class = ray.remote(num_cpus=1)(_TaskWorker)
     shipped = ray.put(task)  # pickled once, not once per actor
     actors = [actor_class.remote(shipped) for _ in range(min(workers, len(items)))]
-    queue = iter(enumerate(items))
-    pending: dict[Any, tuple[int, Any]] = {}
-
-    def submit(actor: Any) -> None:
-        following = next(queue, None)
-        if following is not None:
-            pending[actor.run.remote(following[1])] = (following[0], actor)
-
+    pool = ray.util.ActorPool(actors)
     try:
-        for _ in range(IN_FLIGHT_PER_ACTOR):
-            for actor in actors:
-                submit(actor)
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            index, actor = pending.pop(ready[0])
-            result = _result(ray, ready[0])
-            submit(actor)
-            yield index, result
+        yield from _raised_as_themselves(ray, pool.map_unordered(
+            lambda actor, indexed: actor.run.remote(indexed), list(enumerate(items))))
     finally:
         for actor in actors:
             ray.kill(actor)
 
 
-def _result(ray: ModuleType, reference: Any) -> Any:
-    """The value of ``reference``; an error raised in a worker is raised here as itself, so
-    an ``InputError`` about a query image still reads as one (and the CLI exits 2)."""
-    try:
-        return ray.get(reference)
-    except (ray.exceptions.RayTaskError, ray.exceptions.RayActorError) as error:
-        cause = getattr(error, "cause", None)
-        if isinstance(cause, BaseException):
-            raise cause from None
-        raise
+def _raised_as_themselves(ray: ModuleType, results: Iterator[Any]) -> Iterator[Any]:
+    """``results``; an error raised in a worker is raised here as itself, so an
+    ``InputError`` about a query image still reads as one (and the CLI exits 2)."""
+    while True:
+        try:
+            value = next(results)
+        except StopIteration:
+            return
+        except (ray.exceptions.RayTaskError, ray.exceptions.RayActorError) as error:
+            cause = getattr(error, "cause", None)
+            if isinstance(cause, BaseException):
+                raise cause from None
+            raise
+        yield value

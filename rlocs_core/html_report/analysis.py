@@ -13,7 +13,7 @@ import kapture.io.csv as kcsv
 import kapture.io.features as kfeatures
 import numpy as np
 
-from rlocs_core.config.recipe import PAPER_THRESHOLDS
+from rlocs_core.config.settings import PAPER_THRESHOLDS
 from rlocs_core.errors import InputError
 from rlocs_core.evaluation.recall import Evaluation, evaluate
 from rlocs_core.geometry import Camera, Pose

@@ -19,7 +19,7 @@ def read_image(path: Path) -> np.ndarray:
     if not path.is_file():
         raise InputError(f"image {path} does not exist; check the session's records_camera.txt")
     data = np.fromfile(path, dtype=np.uint8)
-    if not _looks_complete(data):
+    if not looks_complete(data):
         raise InputError(f"image {path} is truncated (its end marker is missing); re-copy the file")
     image = cv2.imdecode(data, cv2.IMREAD_COLOR)
     if image is None:
@@ -42,7 +42,7 @@ def check_image_size(pixels: np.ndarray, camera: Camera, path: Path | str) -> No
         )
 
 
-def _looks_complete(data: np.ndarray) -> bool:
+def looks_complete(data: np.ndarray) -> bool:
     """OpenCV decodes a cut JPEG or PNG with grey filler and no error; check the end markers."""
     head = data[:8].tobytes()
     if head.startswith(b"\xff\xd8"):  # JPEG: ends with EOI, possibly followed by padding

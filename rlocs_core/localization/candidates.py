@@ -7,13 +7,14 @@ import threading
 import numpy as np
 import yaml
 
+from rlocs_core.config.settings import SearchSettings
 from rlocs_core.features import Features
 from rlocs_core.interfaces import Matcher, ObservationFilter, PoseSolver
 from rlocs_core.localization.filtering import filter_matches
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Candidate, Correspondences, PoseFit
 from rlocs_core.maps.scene_map import SceneMap
-from rlocs_core.retrieval.search import SearchIndex, SearchSettings
+from rlocs_core.retrieval.search import SearchIndex
 
 
 def retrieve(descriptor: np.ndarray, scene_map: SceneMap, k: int,

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from sklearn.cluster import DBSCAN
 
-from rlocs_core.config.recipe import ClusteringSettings
+from rlocs_core.config.settings import ClusteringSettings
 from rlocs_core.geometry import Pose, rotation_error_deg
 from rlocs_core.localization.records import Candidate
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from rlocs_core.config.recipe import CoarseSettings
+from rlocs_core.config.settings import CoarseSettings
 from rlocs_core.interfaces import PoseSolver
 from rlocs_core.localization.candidates import solve, solve_candidates
 from rlocs_core.localization.clustering import cluster_candidates, rerank

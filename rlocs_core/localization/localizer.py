@@ -19,11 +19,11 @@ from rlocs_core.localization.coarse import coarse_pose
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Inliers, PoseFit, QueryResult
 from rlocs_core.localization.refinement import Refiner
-from rlocs_core.mapping.observation_constraints import sample_labels
 from rlocs_core.maps.scene_map import SceneMap
 from rlocs_core.point_attributes import SEMANTIC_LABEL
 from rlocs_core.registry.components import Components
 from rlocs_core.registry.discovery import Registry
+from rlocs_core.segmentation.labels import sample_labels
 
 # What must agree between the map and the recipe for their features to be comparable.
 _FEATURE_STAGES = ("local_feature", "global_descriptor")

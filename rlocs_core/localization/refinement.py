@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rlocs_core.config.recipe import RefinementSettings
+from rlocs_core.config.settings import RefinementSettings
 from rlocs_core.geometry import Pose
 from rlocs_core.interfaces import ObservationFilter, PoseSolver
 from rlocs_core.localization.candidates import solve

@@ -16,8 +16,10 @@ import kapture.io.csv as kcsv
 import numpy as np
 
 from rlocs_core import __version__
-from rlocs_core.config.recipe import Recipe, recipe_snapshot, snapshot_to_yaml
-from rlocs_core.execution.executor import Executor, Task
+from rlocs_core.config.catalog import resolve_recipe_path
+from rlocs_core.config.recipe import Recipe, snapshot_to_yaml
+from rlocs_core.errors import InputError
+from rlocs_core.execution.executor import Executor
 from rlocs_core.execution.journal import Journal, digest
 from rlocs_core.execution.outputs import (
     atomic_directory,
@@ -25,6 +27,7 @@ from rlocs_core.execution.outputs import (
     write_json,
     write_text,
 )
+from rlocs_core.execution.tasks import Task
 from rlocs_core.geometry import Pose
 from rlocs_core.io.sessions import (
     RecordKey,
@@ -34,15 +37,29 @@ from rlocs_core.io.sessions import (
     trajectories_to_kapture,
 )
 from rlocs_core.localization import Localizer, QueryResult
-from rlocs_core.mapping.cache import source_digest
-from rlocs_core.maps.scene_map import load_map
+from rlocs_core.maps.scene_map import RECIPE_SNAPSHOT, load_map
+from rlocs_core.registry.digests import source_digest
 from rlocs_core.registry.discovery import Registry, default_registry
+from rlocs_core.registry.recipes import load_recipe, recipe_snapshot
 
 TRAJECTORIES = "trajectories.txt"
 LTVL_RESULTS = "results_ltvl.txt"
 QUERY_RECORDS = "queries.json"
 SUMMARY = "localization.json"
 JOURNAL_SUFFIX = ".journal.jsonl"
+
+
+def localization_recipe(map_dir: Path, recipe: Path | None,
+                        overrides: list[str] | tuple[str, ...] = ()) -> Recipe:
+    """The recipe given (a path or a shipped name), else the one that built the map (its
+    snapshot in ``rlocs/recipe.yaml``)."""
+    if recipe is not None:
+        return load_recipe(resolve_recipe_path(recipe), overrides)
+    snapshot = Path(map_dir) / RECIPE_SNAPSHOT
+    if not snapshot.is_file():
+        raise InputError(f"--map {map_dir}: it has no {RECIPE_SNAPSHOT} to localize with, so it "
+                         "is not a map made by `rlocs map`; check the path, or give a recipe")
+    return load_recipe(snapshot, overrides)
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rlocs_core.config.recipe import RefinementSettings
+from rlocs_core.config.settings import RefinementSettings
 from rlocs_core.geometry import position_error, rotation_error_deg
 from rlocs_core.interfaces import PoseSolver
 from rlocs_core.localization.query import Query

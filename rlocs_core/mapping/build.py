@@ -16,10 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from rlocs_core import __version__
-from rlocs_core.config.recipe import Recipe, recipe_snapshot, snapshot_to_yaml
+from rlocs_core.config.recipe import Recipe, snapshot_to_yaml
 from rlocs_core.errors import InputError
-from rlocs_core.execution.executor import Executor, Task
+from rlocs_core.execution.executor import Executor
 from rlocs_core.execution.outputs import atomic_directory, check_output_directory
+from rlocs_core.execution.tasks import Task
 from rlocs_core.features import Features, Matches
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.interfaces import GlobalDescriptor, Matcher, Segmenter
@@ -33,7 +34,7 @@ from rlocs_core.io.sessions import (
 )
 from rlocs_core.mapping.cache import FeatureCache
 from rlocs_core.mapping.extraction import extract_features
-from rlocs_core.mapping.observation_constraints import point_attributes, sample_labels
+from rlocs_core.mapping.observation_constraints import point_attributes
 from rlocs_core.mapping.triangulation import TriangulatedPoints, TriangulationInput, triangulate
 from rlocs_core.mapping.two_view import epipolar_inliers
 from rlocs_core.maps.map_features import descriptors_at
@@ -41,7 +42,9 @@ from rlocs_core.maps.scene_map import DESCRIPTOR_DTYPE_KEY, MapImage, SceneMap, 
 from rlocs_core.point_attributes import SEMANTIC_LABEL, TRACK_LENGTH
 from rlocs_core.registry.components import Components
 from rlocs_core.registry.discovery import Registry, default_registry
+from rlocs_core.registry.recipes import recipe_snapshot
 from rlocs_core.retrieval.pairs import ordered_descriptors, pose_proximity_pairs, retrieval_pairs
+from rlocs_core.segmentation.labels import sample_labels
 
 # Poses of the right convention explain 7-70x more verified matches than their inverses
 # (Strecha scenes, synthetic street), so inverses explaining twice as many is a clear sign

@@ -10,7 +10,6 @@ identity of its weights. Entries carry a checksum; a damaged one is recomputed, 
 from __future__ import annotations
 
 import hashlib
-import inspect
 import json
 import os
 import warnings
@@ -22,7 +21,7 @@ import numpy as np
 from rlocs_core.errors import DamagedCacheWarning
 from rlocs_core.features import DescriptorMetric, Features
 from rlocs_core.interfaces import Plugin
-from rlocs_core.registry.digests import file_digest
+from rlocs_core.registry.digests import source_digest
 
 _ARRAYS = ("keypoints", "scores", "descriptors")
 
@@ -33,15 +32,6 @@ def default_cache_dir() -> Path:
         return Path(os.environ["RLOCS_CACHE"])
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
     return base / "rlocs"
-
-
-def source_digest(cls: type) -> str | None:
-    """SHA-256 of the source file that defines ``cls``; None where there is none."""
-    try:
-        source = inspect.getsourcefile(cls)
-    except TypeError:  # built-in or compiled
-        return None
-    return file_digest(source) if source and Path(source).is_file() else None
 
 
 def feature_cache_identity(plugin: Plugin, identity: dict[str, Any]) -> dict[str, Any]:

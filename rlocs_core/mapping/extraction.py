@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from rlocs_core.execution.executor import Executor, Task
+from rlocs_core.execution.executor import Executor
+from rlocs_core.execution.tasks import Task
 from rlocs_core.features import Features
 from rlocs_core.interfaces import LocalFeature
 from rlocs_core.io.sessions import SessionImage, read_session_image

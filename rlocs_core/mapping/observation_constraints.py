@@ -64,14 +64,6 @@ def visibility_cones(
     }
 
 
-def sample_labels(label_map: np.ndarray, keypoints: np.ndarray) -> np.ndarray:
-    """The label under each keypoint (COLMAP pixels: pixel (i, j) covers [j, j+1) x [i, i+1))."""
-    height, width = label_map.shape
-    columns = np.clip(np.floor(keypoints[:, 0]).astype(np.int64), 0, width - 1)
-    rows = np.clip(np.floor(keypoints[:, 1]).astype(np.int64), 0, height - 1)
-    return label_map[rows, columns]
-
-
 def semantic_votes(
     labels: np.ndarray, point: np.ndarray, num_points: int
 ) -> tuple[np.ndarray, np.ndarray]:

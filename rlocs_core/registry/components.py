@@ -5,18 +5,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from rlocs_core.config.recipe import (
-    COMPONENT_KINDS,
-    FILTER_KIND,
-    Recipe,
-    build_component,
-    build_filters,
-)
+from rlocs_core.config.recipe import COMPONENT_KINDS, FILTER_KIND, Component, Recipe
 from rlocs_core.interfaces import (
     GlobalDescriptor,
     LocalFeature,
     Matcher,
     ObservationFilter,
+    Plugin,
     PoseSolver,
     Segmenter,
 )
@@ -49,3 +44,26 @@ class Components:
         built = {stage: build_component(recipe, stage, registry) for stage in COMPONENT_KINDS}
         return cls(identities=identities, observation_filters=build_filters(recipe, registry),
                    **built)
+
+
+def build_component(recipe: Recipe, stage: str, registry: Registry | None = None) -> Any:
+    """Instantiate the plugin of one stage (None for an optional stage left unset)."""
+    component = recipe.components().get(stage)
+    if component is None:
+        return None
+    return _build(registry or default_registry(), COMPONENT_KINDS[stage], component,
+                  f"{stage}.params")
+
+
+def build_filters(recipe: Recipe, registry: Registry | None = None) -> list[Any]:
+    """Instantiate the observation filters, in recipe order."""
+    registry = registry or default_registry()
+    return [_build(registry, FILTER_KIND, c, f"{where}.params") for where, c in recipe.filters()]
+
+
+def _build(registry: Registry, kind: str, component: Component, where: str) -> Plugin:
+    """From the params the recipe loader validated, else (a recipe built in code) from the
+    plain mapping, validated now."""
+    if component.validated is None:
+        return registry.create(kind, component.plugin, component.params, where)
+    return registry.get(kind, component.plugin).cls(component.validated)

@@ -1,8 +1,10 @@
-"""Content digests shared by the feature cache and the weights handling."""
+"""Content digests: of files (weights, images) and of the source that defines a plugin,
+shared by the feature cache, the weights handling and the ablation plan."""
 
 from __future__ import annotations
 
 import hashlib
+import inspect
 from pathlib import Path
 
 
@@ -13,3 +15,12 @@ def file_digest(path: Path | str) -> str:
         for block in iter(lambda: file.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def source_digest(cls: type) -> str | None:
+    """SHA-256 of the source file that defines ``cls``; None where there is none."""
+    try:
+        source = inspect.getsourcefile(cls)
+    except TypeError:  # built-in or compiled
+        return None
+    return file_digest(source) if source and Path(source).is_file() else None

@@ -6,9 +6,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from rlocs_core.config.settings import SearchSettings
 from rlocs_core.errors import PluginError
 from rlocs_core.geometry import Pose
-from rlocs_core.retrieval.search import SearchIndex, SearchSettings
+from rlocs_core.retrieval.search import SearchIndex
 
 
 def top_k(queries: np.ndarray, database: np.ndarray, k: int,

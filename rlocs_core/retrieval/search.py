@@ -10,11 +10,11 @@ them: by descending score, ties by ascending database index.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PositiveInt
 
+from rlocs_core.config.settings import SearchSettings
 from rlocs_core.errors import InputError
 
 if TYPE_CHECKING:  # imported when an index is built: recipes load without faiss
@@ -24,28 +24,6 @@ if TYPE_CHECKING:  # imported when an index is built: recipes load without faiss
 MIN_POINTS_PER_LIST = 39
 # Training vectors per list by default: k-means time grows with them, recall hardly does.
 TRAIN_POINTS_PER_LIST = 64
-
-
-class SearchSettings(BaseModel):
-    """Which index to build: the recipe's ``retrieval:`` section (docs/recipes.md)."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    index: Literal["auto", "exact", "ivf"] = Field(
-        "auto", description="exact: IndexFlatIP; ivf: IndexIVFFlat; auto: IVF from "
-        "ivf_min_size vectors on")
-    ivf_min_size: PositiveInt = Field(20_000, description="auto switches to IVF at this size")
-    nlist: PositiveInt | None = Field(
-        None, description="IVF inverted lists; null: sqrt(N), at most N/39")
-    nprobe: PositiveInt = Field(32, description="IVF lists searched per query")
-    train_size: PositiveInt | None = Field(
-        None, description="vectors (a seeded sample) the IVF quantizer is trained on; null: "
-        "64 per list")
-    seed: int = Field(0, description="seeds the training sample and faiss's k-means")
-
-    def uses_ivf(self, size: int) -> bool:
-        """Whether a database of ``size`` vectors gets an IVF index."""
-        return self.index == "ivf" or (self.index == "auto" and size >= self.ivf_min_size)
 
 
 class SearchIndex:

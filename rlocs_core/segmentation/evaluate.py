@@ -24,11 +24,12 @@ import yaml
 from tqdm import tqdm
 
 from rlocs_core import __version__
-from rlocs_core.config.recipe import load_recipe
+from rlocs_core.config.catalog import resolve_recipe_path
 from rlocs_core.errors import InputError, OutputError, PluginError, RecipeError
 from rlocs_core.execution.outputs import atomic_directory, write_json, write_text
 from rlocs_core.interfaces import Segmenter
 from rlocs_core.registry.discovery import default_registry
+from rlocs_core.registry.recipes import load_recipe
 from rlocs_core.segmentation.datasets import IMAGE_SUFFIX, Sample, find_samples, read_sample
 from rlocs_core.segmentation.labels import colour_labels
 from rlocs_core.segmentation.metrics import (
@@ -75,7 +76,6 @@ def parse_segmenter_spec(spec: str) -> tuple[str, dict[str, Any]]:
 
 def candidates(recipes: list[Path], specs: list[str], overrides: list[str]) -> list[Candidate]:
     """The rows to evaluate: each recipe's segmenter (``overrides`` applied), each spec."""
-    from rlocs_core.cli.workflows import resolve_recipe_path  # the CLI's module: import late
 
     if not recipes and not specs:
         raise RecipeError("rlocs evaluate segmentation: name what to evaluate with --recipe "

@@ -97,3 +97,11 @@ def consistent_group(labels: np.ndarray,
         if len(members):
             lookup[list(members)] = min(members)
     return np.where(labels >= 0, lookup[np.clip(labels, 0, None)], labels)
+
+
+def sample_labels(label_map: np.ndarray, keypoints: np.ndarray) -> np.ndarray:
+    """The label under each keypoint (COLMAP pixels: pixel (i, j) covers [j, j+1) x [i, i+1))."""
+    height, width = label_map.shape
+    columns = np.clip(np.floor(keypoints[:, 0]).astype(np.int64), 0, width - 1)
+    rows = np.clip(np.floor(keypoints[:, 1]).astype(np.int64), 0, height - 1)
+    return label_map[rows, columns]

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 from typing import Any
 
 import uvicorn
 from pydantic import ValidationError
 
-from rlocs_core.cli.workflows import _localize_recipe
 from rlocs_core.config.validation import format_validation_error
 from rlocs_core.errors import InputError
+from rlocs_core.localization.session import localization_recipe
 from rlocs_core.service.app import create_app
 from rlocs_core.service.loading import load_service
 from rlocs_core.service.server import uvicorn_config
@@ -34,7 +35,7 @@ def settings_from_args(args: Any) -> ServiceSettings:
 def command_serve(args: Any) -> None:
     """Load the map and the recipe (the map's own unless given), then serve."""
     settings = settings_from_args(args)
-    recipe = _localize_recipe(args)
+    recipe = localization_recipe(Path(args.map), args.recipe, args.overrides)
     print(f"rlocs serve: loading map {args.map} with recipe {recipe.name} for "
           f"{settings.workers} worker(s) ...", file=sys.stderr, flush=True)
     service = load_service(args.map, recipe, settings)

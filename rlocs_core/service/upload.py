@@ -15,7 +15,7 @@ from fastapi import UploadFile
 
 from rlocs_core.geometry import Camera
 from rlocs_core.io.images import (
-    _looks_complete,  # one definition of "complete" for files and uploads
+    looks_complete,  # one definition of "complete" for files and uploads
 )
 from rlocs_core.service.errors import RequestError, field_error
 
@@ -71,7 +71,7 @@ def read_header(data: bytes, max_pixels: int) -> ImageHeader:
 def decode(data: bytes, header: ImageHeader) -> np.ndarray:
     """RGB uint8 pixels, decoded by OpenCV as ``rlocs_core.io.images.read_image`` does."""
     array = np.frombuffer(data, np.uint8)
-    if not _looks_complete(array):
+    if not looks_complete(array):
         raise _damaged(f"the {header.format} is truncated (its end marker is missing): the "
                        "upload was cut short; send the whole file")
     image = cv2.imdecode(array, cv2.IMREAD_COLOR)

@@ -1,0 +1,169 @@
+"""Every stage's settings in a recipe, as plain pydantic models.
+
+Algorithm modules import their settings from here: this module knows neither the registry
+nor pluggy, so reading settings costs a pydantic import and nothing else.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PositiveFloat,
+    PositiveInt,
+    field_validator,
+    model_validator,
+)
+
+PAPER_THRESHOLDS: list[tuple[float, float]] = [(0.25, 2.0), (0.5, 5.0), (5.0, 10.0)]
+
+
+class StrictModel(BaseModel):
+    """A recipe section: unknown keys are errors, not silently ignored."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class PairSelection(StrictModel):
+    """How mapping image pairs are chosen for matching and triangulation."""
+
+    method: Literal["retrieval", "pose_proximity"] = "retrieval"
+    top_k: PositiveInt = 5
+
+
+class MappingSettings(StrictModel):
+    pairs: PairSelection = Field(default_factory=PairSelection)
+    max_epipolar_error_px: PositiveFloat = 4.0
+    max_reprojection_error_px: PositiveFloat = 4.0
+    min_triangulation_angle_deg: float = Field(1.5, ge=0.0, le=90.0)
+    exclude_labels: list[int] = Field(
+        default_factory=list,
+        description="drop map points whose voted label is one of these, e.g. Cityscapes' "
+                    "dynamic classes [11, ..., 18]; needs a segmenter")
+    extraction_batch: PositiveInt = Field(
+        1, description="mapping images per LocalFeature.extract_batch call: more helps a "
+                       "network on a GPU; on a CPU it only costs memory")
+    descriptor_dtype: Literal["float32", "float16"] = Field(
+        "float32", description="how the map stores local descriptors: float16 halves the "
+                               "map's disk and page-cache size (see docs/benchmarks.md for its "
+                               "effect on accuracy); localization reads them as float32")
+
+
+class ClusteringSettings(StrictModel):
+    """DBSCAN over candidate poses (Module III). Distances mix metres and degrees:
+    d = sqrt((Δposition / position_scale_m)² + (Δrotation / rotation_scale_deg)²)."""
+
+    method: Literal["none", "dbscan"] = "dbscan"
+    position_scale_m: PositiveFloat = 1.0
+    rotation_scale_deg: PositiveFloat = 10.0
+    eps: PositiveFloat = Field(1.0, description="DBSCAN radius, in units of the scales")
+    min_samples: PositiveInt = Field(
+        12, description="DBSCAN core weight: inliers a neighbourhood must hold"
+    )
+
+
+class CoarseSettings(StrictModel):
+    """How the initial pose is found from the retrieved candidates (Modules II-III)."""
+
+    pose: Literal["pooled", "per_candidate"] = "per_candidate"
+    clustering: ClusteringSettings = Field(default_factory=ClusteringSettings)
+    rerank: bool = True
+    min_candidate_inliers: PositiveInt = Field(
+        8, description="a candidate pose with fewer PnP inliers is not verified"
+    )
+
+    @model_validator(mode="after")
+    def _pooled_has_no_clusters(self) -> CoarseSettings:
+        if self.pose == "pooled" and (self.clustering.method != "none" or self.rerank):
+            raise ValueError(
+                "pose: pooled solves one pose for all candidates, so there is nothing to "
+                "cluster or re-rank; set clustering.method: none and rerank: false, or "
+                "pose: per_candidate"
+            )
+        return self
+
+
+class RefinementSettings(StrictModel):
+    """Module IV: iterative optimisation with observation constraints."""
+
+    enabled: bool = False
+    max_iterations: PositiveInt = 4
+    point_descriptors: Literal["medoid", "all"] = "medoid"
+    search_radius_px: PositiveFloat | None = Field(
+        16.0, description="match a keypoint only with points projecting this close under the "
+        "current pose; null: against every selected point"
+    )
+    ratio_threshold: float = Field(0.8, gt=0.0, le=1.0)
+    subset_fractions: list[float] = Field(
+        default_factory=lambda: [0.3, 0.5, 0.7], min_length=1,
+        description="Monte-Carlo uncertainty: PnP on these shares of the matches",
+    )
+    samples_per_fraction: PositiveInt = 8
+    position_scale_m: PositiveFloat = 0.05
+    rotation_scale_deg: PositiveFloat = 0.5
+    seed: int = 0
+
+    @field_validator("subset_fractions")
+    @classmethod
+    def _fractions_in_range(cls, fractions: list[float]) -> list[float]:
+        if any(not 0.0 < f < 1.0 for f in fractions):
+            raise ValueError("each share must lie strictly between 0 and 1")
+        return fractions
+
+
+class LocalizationSettings(StrictModel):
+    retrieval_top_k: PositiveInt = 3
+    min_inliers: PositiveInt = 12
+    match_triangulated_only: bool = True
+    coarse: CoarseSettings = Field(default_factory=CoarseSettings)
+    refinement: RefinementSettings = Field(default_factory=RefinementSettings)
+
+
+class EvaluationSettings(StrictModel):
+    thresholds: list[tuple[PositiveFloat, PositiveFloat]] = Field(
+        default_factory=lambda: list(PAPER_THRESHOLDS), min_length=1
+    )
+
+
+class ExecutionSettings(StrictModel):
+    """Where independent units of work run (docs/scale-out.md); results never depend on it."""
+
+    backend: Literal["serial", "threads", "ray"] = "threads"
+    workers: PositiveInt = Field(1, description="threads, or Ray actors of one CPU each")
+    address: str | None = Field(
+        None, description="ray: the cluster to join (`auto`, `ray://HOST:10001`); null starts "
+        "a local one with `workers` CPUs"
+    )
+
+    @model_validator(mode="after")
+    def _backend_takes_its_settings(self) -> ExecutionSettings:
+        if self.backend == "serial" and self.workers > 1:
+            raise ValueError("backend: serial runs one item at a time; set workers: 1, or "
+                             "backend: threads (or ray) for more workers")
+        if self.address is not None and self.backend != "ray":
+            raise ValueError("address: is the Ray cluster to join; set backend: ray, or remove "
+                             "address")
+        return self
+
+
+class SearchSettings(StrictModel):
+    """Which index to build: the recipe's ``retrieval:`` section (docs/recipes.md)."""
+
+    index: Literal["auto", "exact", "ivf"] = Field(
+        "auto", description="exact: IndexFlatIP; ivf: IndexIVFFlat; auto: IVF from "
+        "ivf_min_size vectors on")
+    ivf_min_size: PositiveInt = Field(20_000, description="auto switches to IVF at this size")
+    nlist: PositiveInt | None = Field(
+        None, description="IVF inverted lists; null: sqrt(N), at most N/39")
+    nprobe: PositiveInt = Field(32, description="IVF lists searched per query")
+    train_size: PositiveInt | None = Field(
+        None, description="vectors (a seeded sample) the IVF quantizer is trained on; null: "
+        "64 per list")
+    seed: int = Field(0, description="seeds the training sample and faiss's k-means")
+
+    def uses_ivf(self, size: int) -> bool:
+        """Whether a database of ``size`` vectors gets an IVF index."""
+        return self.index == "ivf" or (self.index == "auto" and size >= self.ivf_min_size)

@@ -1,0 +1,86 @@
+"""Recipes resolved against the installed plugins: loading, snapshots, the map's own recipe."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from rlocs_core import __version__
+from rlocs_core.config.files import read_recipe, recipe_blame
+from rlocs_core.config.recipe import (
+    COMPONENT_KINDS,
+    FILTER_KIND,
+    SNAPSHOT_VERSIONS_KEY,
+    Component,
+    Recipe,
+)
+from rlocs_core.config.validation import format_validation_error
+from rlocs_core.errors import PluginError, RecipeError
+from rlocs_core.registry.discovery import Registry, default_registry
+
+
+def load_recipe(
+    path: Path | str, overrides: list[str] | tuple[str, ...] = (), registry: Registry | None = None
+) -> Recipe:
+    """Read, merge and validate a recipe, each component's params by its plugin: they come
+    back with defaults filled in, and the validated model is kept on the component.
+
+    ``overrides`` are ``dotted.key=yaml_value`` strings applied last (the CLI's ``--set``).
+    """
+    recipe = read_recipe(path, overrides)
+    blame = recipe_blame(Path(path), overrides)
+    registry = registry or default_registry()
+    for stage, component in recipe.components().items():
+        _resolve_component(registry, COMPONENT_KINDS[stage], stage, component, blame)
+    for where, component in recipe.filters():
+        _resolve_component(registry, FILTER_KIND, where, component, blame)
+    _check_matcher_accepts(registry, recipe, blame)
+    return recipe
+
+
+def _check_matcher_accepts(registry: Registry, recipe: Recipe, blame: Callable[[str], str]
+                           ) -> None:
+    """The matcher must suit the local feature (``Matcher.recipe_mismatch``): LightGlue's
+    weights are trained for one descriptor, a hybrid needs one matcher per feature."""
+    matcher = registry.get("matcher", recipe.matcher.plugin).cls
+    mismatch = matcher.recipe_mismatch(recipe.local_feature.plugin, recipe.local_feature.params,
+                                       recipe.matcher.params)
+    if mismatch is not None:
+        raise RecipeError(f"{blame('matcher.plugin')}: matcher.plugin: {mismatch}")
+
+
+def _resolve_component(
+    registry: Registry, kind: str, where: str, component: Component,
+    blame: Callable[[str], str],
+) -> None:
+    """Check the plugin exists and replace its params by the validated, complete ones."""
+    try:
+        info = registry.get(kind, component.plugin)
+    except PluginError as error:
+        raise RecipeError(f"{blame(f'{where}.plugin')}: {where}.plugin: {error}") from None
+    try:
+        params = info.cls.Params.model_validate(component.params)
+    except ValidationError as error:
+        # Validated here rather than by the registry, to name each key's own source.
+        raise RecipeError(format_validation_error(
+            error, lambda key: f"{blame(f'{where}.params.{key}')}: {where}.params",
+            info.cls.Params,
+        )) from None
+    component.set_validated(params)
+
+
+def recipe_snapshot(recipe: Recipe, registry: Registry | None = None) -> dict[str, Any]:
+    """The resolved recipe plus the package and version of every plugin and of rlocs."""
+    registry = registry or default_registry()
+    snapshot = recipe.model_dump(mode="json")
+    snapshot[SNAPSHOT_VERSIONS_KEY] = versions = {"rlocs": __version__}
+    for stage, component in recipe.components().items():
+        info = registry.get(COMPONENT_KINDS[stage], component.plugin)
+        versions[stage] = {"package": info.package, "version": info.version}
+    for where, component in recipe.filters():
+        info = registry.get(FILTER_KIND, component.plugin)
+        versions[where] = {"package": info.package, "version": info.version}
+    return snapshot
