@@ -19,13 +19,13 @@ FOUNDATION = {"errors", "geometry", "features", "point_attributes", "interfaces"
 LAYERS = {
     "foundation": 0,
     "config": 1,
-    "io": 2, "execution": 2, "registry": 2,
-    "maps": 3, "retrieval": 3, "segmentation": 3, "evaluation": 3, "synthetic": 3,
-    "testing": 3,
-    "mapping": 4, "localization": 4, "datasets": 4, "rlocs_plugins": 4,
-    "service": 5, "ablation": 5, "importers": 5,
-    "html_report": 6,
-    "cli": 7,
+    "io": 2, "registry": 2,
+    "execution": 3, "evaluation": 3,
+    "maps": 4, "retrieval": 4, "segmentation": 4, "synthetic": 4, "testing": 4,
+    "mapping": 5, "localization": 5, "datasets": 5, "rlocs_plugins": 5,
+    "service": 6, "ablation": 6, "importers": 6,
+    "html_report": 7,
+    "cli": 8,
 }
 
 

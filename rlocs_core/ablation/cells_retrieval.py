@@ -12,13 +12,13 @@ from typing import Any
 
 import numpy as np
 
-from rlocs_core.ablation.data import json_digest
 from rlocs_core.ablation.evaluator import OK, CellEvaluator, CellFailure, Outcome
 from rlocs_core.ablation.plan import Cell, Plan, mapping_part
 from rlocs_core.ablation.workspace import Workspace
 from rlocs_core.config.recipe import Recipe
 from rlocs_core.io.images import read_image
 from rlocs_core.registry.components import build_component
+from rlocs_core.registry.digests import json_digest
 from rlocs_core.retrieval.pairs import top_k
 from rlocs_core.retrieval.revisited import evaluate_revisited, read_ground_truth
 

@@ -10,11 +10,11 @@ import math
 from pathlib import Path
 from typing import Any
 
-from rlocs_core.ablation.data import json_digest
 from rlocs_core.ablation.evaluator import OK, CellEvaluator, CellFailure, Outcome
 from rlocs_core.ablation.plan import Cell, Plan, mapping_part
 from rlocs_core.ablation.workspace import Workspace
 from rlocs_core.config.recipe import Recipe
+from rlocs_core.registry.digests import json_digest
 from rlocs_core.segmentation.evaluate import Candidate, evaluate_segmentation
 
 DEFAULT_SPLIT = "val"

@@ -11,7 +11,6 @@ its cells write the benchmark site's submission file instead of a number.
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -87,8 +86,3 @@ def session_identity(session: Path) -> str:
             stat = path.stat()
             digest.update(f"{relative}|{stat.st_size}|{stat.st_mtime_ns}\0".encode())
     return digest.hexdigest()
-
-
-def json_digest(data: object) -> str:
-    """SHA-256 of a JSON-able value, keys sorted."""
-    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()

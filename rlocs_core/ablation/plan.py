@@ -13,12 +13,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rlocs_core.ablation.data import json_digest
 from rlocs_core.ablation.spec import ColumnSpec, RowSpec, TableSpec
 from rlocs_core.config.catalog import resolve_recipe_path
 from rlocs_core.config.recipe import COMPONENT_KINDS, FILTER_KIND, Recipe
 from rlocs_core.errors import InputError, RecipeError
-from rlocs_core.registry.digests import source_digest
+from rlocs_core.registry.digests import json_digest, source_digest
 from rlocs_core.registry.discovery import Registry, default_registry
 from rlocs_core.registry.recipes import load_recipe, recipe_snapshot
 

@@ -19,12 +19,12 @@ from tqdm import tqdm
 
 from rlocs_core import __version__
 from rlocs_core.ablation.cells import evaluator_for
-from rlocs_core.ablation.data import json_digest
 from rlocs_core.ablation.evaluator import FAILED, Outcome
 from rlocs_core.ablation.plan import Cell, Plan
 from rlocs_core.ablation.workspace import Workspace
 from rlocs_core.errors import RlocsError
 from rlocs_core.execution.outputs import write_json
+from rlocs_core.registry.digests import json_digest
 
 CELLS = "cells"
 JOURNAL = "journal.jsonl"

@@ -14,11 +14,11 @@ from typing import Any
 
 import yaml
 
-from rlocs_core.ablation.data import json_digest
 from rlocs_core.ablation.evaluator import OK
 from rlocs_core.ablation.plan import Plan
 from rlocs_core.ablation.runner import CellRecord
 from rlocs_core.ablation.spec import ColumnSpec
+from rlocs_core.registry.digests import json_digest
 
 FORMATS = {"recall": ".1f", "map": ".1f", "miou": ".1f", "ms": ".1f",
            "median_position_error_m": ".3f", "median_rotation_error_deg": ".2f",

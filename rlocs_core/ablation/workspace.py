@@ -11,13 +11,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rlocs_core.ablation.data import json_digest, session_identity
+from rlocs_core.ablation.data import session_identity
 from rlocs_core.ablation.plan import localization_part, mapping_key
 from rlocs_core.config.recipe import Recipe
 from rlocs_core.datasets.night import NIGHT_PRESETS, make_night_session
 from rlocs_core.execution.outputs import write_json
 from rlocs_core.localization.session import localize_session
 from rlocs_core.mapping import build_map
+from rlocs_core.registry.digests import json_digest
 from rlocs_core.registry.discovery import Registry
 
 KEY_LENGTH = 24

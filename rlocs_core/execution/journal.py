@@ -11,7 +11,6 @@ kill (or a power cut) loses at most the entry being written.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import sys
@@ -21,15 +20,7 @@ from typing import Any
 
 from rlocs_core.errors import DamagedCacheWarning, OutputError
 from rlocs_core.execution.outputs import write_text
-
-
-def digest(value: Any) -> str:
-    """SHA-256 of ``value`` as canonical JSON (sorted keys, no spaces)."""
-    return hashlib.sha256(_canonical(value).encode()).hexdigest()
-
-
-def _canonical(value: Any) -> str:
-    return json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
+from rlocs_core.registry.digests import json_digest
 
 
 class Journal:
@@ -71,7 +62,7 @@ class Journal:
             entry = json.loads(line)
             key = entry.get("key", "?") if isinstance(entry, dict) else "?"
             body = {name: entry[name] for name in ("run", "key", "payload")}
-            if entry.get("checksum") != digest(body):
+            if entry.get("checksum") != json_digest(body):
                 raise ValueError("checksum mismatch")
             if not isinstance(body["key"], str):
                 raise ValueError("the key is not a string")
@@ -84,7 +75,7 @@ class Journal:
     def append(self, key: str, payload: Any) -> None:
         """Add one finished unit of work."""
         body = {"run": self.run_digest, "key": key, "payload": payload}
-        line = json.dumps({**body, "checksum": digest(body)}) + "\n"
+        line = json.dumps({**body, "checksum": json_digest(body)}) + "\n"
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             descriptor = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
@@ -106,4 +97,4 @@ class Journal:
             self.remove()
             return
         write_text(self.path, "".join(
-            json.dumps({**entry, "checksum": digest(entry)}) + "\n" for entry in entries))
+            json.dumps({**entry, "checksum": json_digest(entry)}) + "\n" for entry in entries))

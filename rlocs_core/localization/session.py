@@ -20,7 +20,7 @@ from rlocs_core.config.catalog import resolve_recipe_path
 from rlocs_core.config.recipe import Recipe, snapshot_to_yaml
 from rlocs_core.errors import InputError
 from rlocs_core.execution.executor import Executor
-from rlocs_core.execution.journal import Journal, digest
+from rlocs_core.execution.journal import Journal
 from rlocs_core.execution.outputs import (
     atomic_directory,
     check_output_directory,
@@ -38,7 +38,7 @@ from rlocs_core.io.sessions import (
 )
 from rlocs_core.localization import Localizer, QueryResult
 from rlocs_core.maps.scene_map import RECIPE_SNAPSHOT, load_map
-from rlocs_core.registry.digests import source_digest
+from rlocs_core.registry.digests import json_digest, source_digest
 from rlocs_core.registry.discovery import Registry, default_registry
 from rlocs_core.registry.recipes import load_recipe, recipe_snapshot
 
@@ -190,13 +190,13 @@ def run_digest(recipe: Recipe, registry: Registry, localizer: Localizer, map_dir
     sources = sorted(str(source_digest(type(p))) for p in plugins if p is not None)
     files = sorted((str(path.relative_to(map_dir)), path.stat().st_size, path.stat().st_mtime_ns)
                    for path in Path(map_dir).rglob("*") if path.is_file())
-    return digest({"recipe": snapshot, "sources": sources, "map": files})
+    return json_digest({"recipe": snapshot, "sources": sources, "map": files})
 
 
 def _query_digest(image: SessionImage) -> str:
     """The query image file (path, size, modification time) and its camera."""
     stat = image.path.stat()
-    return digest([image.name, str(image.path.resolve()), stat.st_size, stat.st_mtime_ns,
+    return json_digest([image.name, str(image.path.resolve()), stat.st_size, stat.st_mtime_ns,
                    image.camera.model, image.camera.width, image.camera.height,
                    list(image.camera.params)])
 

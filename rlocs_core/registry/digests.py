@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import hashlib
 import inspect
+import json
 from pathlib import Path
+from typing import Any
 
 
 def file_digest(path: Path | str) -> str:
@@ -24,3 +26,9 @@ def source_digest(cls: type) -> str | None:
     except TypeError:  # built-in or compiled
         return None
     return file_digest(source) if source and Path(source).is_file() else None
+
+
+def json_digest(value: Any) -> str:
+    """SHA-256 of ``value`` as canonical JSON (sorted keys, no spaces; others as ``str``)."""
+    canonical = json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(canonical.encode()).hexdigest()
