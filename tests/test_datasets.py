@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -16,11 +17,18 @@ from rlocs_core.datasets import (
     image_rng,
     make_night_session,
 )
-from rlocs_core.datasets.night import NIGHT_PRESETS
+from rlocs_core.datasets.night import (
+    LED_GAINS,
+    NIGHT_FAMILY,
+    NIGHT_PRESETS,
+    SODIUM_GAINS,
+    encoded_gamma,
+)
 from rlocs_core.errors import InputError
 from rlocs_core.io.images import read_image
 from rlocs_core.io.sessions import read_session, read_trajectories
 from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
+from rlocs_core.synthetic.colour import srgb_to_linear
 
 
 @pytest.fixture(scope="module")
@@ -127,6 +135,93 @@ def test_night_session_names_missing_input(tmp_path: Path) -> None:
     with pytest.raises(InputError, match=str(missing)):
         make_night_session(missing, tmp_path / "out", NightSettings())
     assert not (tmp_path / "out").exists()
+
+
+# sha256 of degrade(day_image, preset, default_rng(3)) as computed before the encoded gamma,
+# the peak auto exposure and the night-N family were added: the old presets stay byte-identical.
+OLD_PRESET_DIGESTS = {
+    "moderate": "e7c50c878b248c36606caa06ea7cfce1aefde43b34c4c140f542f137243fc62a",
+    "dark": "2c9d0923ed1e73eb9e419212ffc7a7139062e9ce914775134274aae82fb418aa",
+    "issue7": "429bd37406ac346b2dd184946f4a76cd4e99dcacdf6b77c64f3025948582903e",
+}
+
+
+@pytest.mark.parametrize("preset", sorted(OLD_PRESET_DIGESTS))
+def test_old_presets_are_byte_identical(day_image: np.ndarray, preset: str) -> None:
+    night = degrade(day_image, NIGHT_PRESETS[preset], np.random.default_rng(3))
+    assert hashlib.sha256(night.tobytes()).hexdigest() == OLD_PRESET_DIGESTS[preset]
+
+
+# Noise-free, sharp, near-lossless: what is left of degrade is the gamma and the exposure.
+CLEAN = NightSettings(exposure=1.0, gamma=1.0, colour_gains=(1.0, 1.0, 1.0),
+                      photons_at_white=1e7, read_noise=0.0, blur_sigma_px=0.0, jpeg_quality=100)
+
+
+@pytest.fixture(scope="module")
+def ramp() -> np.ndarray:
+    """A grey ramp over every 8-bit value, smooth enough for JPEG at quality 100."""
+    return np.repeat(np.repeat(np.arange(256, dtype=np.uint8)[None, :, None], 32, 0), 3, 2)
+
+
+def test_encoded_gamma_acts_on_encoded_values_not_linear_light(ramp: np.ndarray) -> None:
+    values = np.arange(256)
+    assert np.array_equal(encoded_gamma(values.astype(np.uint8), 2.0),
+                          np.round(255 * (values / 255) ** 2).astype(np.uint8))
+    encoded = degrade(ramp, CLEAN.model_copy(update={"gamma": 2.0, "gamma_domain": "encoded"}),
+                      np.random.default_rng(0)).astype(int)
+    linear = degrade(ramp, CLEAN.model_copy(update={"gamma": 2.0}),
+                     np.random.default_rng(0)).astype(int)
+    assert np.abs(encoded - np.round(255 * (ramp / 255) ** 2)).max() <= 2
+    # In linear light the sRGB curve's linear toe maps the darks far lower: 20 -> 0, not 2.
+    assert np.abs(linear - encoded).max() >= 3
+    assert (linear[:, :24] <= encoded[:, :24]).all()
+
+
+def test_peak_auto_exposure_brings_the_percentile_to_its_target(ramp: np.ndarray) -> None:
+    peak = CLEAN.model_copy(update={"exposure": 0.1, "auto_exposure_target": 1.0,
+                                    "auto_exposure_mode": "peak"})
+
+    def level(settings: NightSettings) -> float:
+        night = degrade(ramp, settings, np.random.default_rng(0))
+        return float(np.percentile(night.max(axis=2), settings.auto_exposure_percentile))
+
+    assert level(peak) >= 253  # the 99.9th percentile at white
+    # A target of 0.214 linear is 128 encoded; the mean mode puts the frame's mean there.
+    assert abs(level(peak.model_copy(update={"auto_exposure_target": 0.214})) - 128) <= 2
+    mean = peak.model_copy(update={"auto_exposure_mode": "mean", "auto_exposure_target": 0.214})
+    night = degrade(ramp, mean, np.random.default_rng(0))
+    assert abs(srgb_to_linear(night / 255.0).mean() - 0.214) < 0.01 and level(mean) > 200
+
+
+def test_peak_auto_exposure_keeps_shadows_darker_than_mean(day_image: np.ndarray) -> None:
+    family = NIGHT_FAMILY["night-3"]
+    peak = degrade(day_image, family, np.random.default_rng(1))
+    mean = degrade(day_image, family.model_copy(update={"auto_exposure_mode": "mean",
+                                                          "auto_exposure_target": 0.18}),
+                   np.random.default_rng(1))
+    assert np.median(peak) < np.median(mean)
+
+
+def test_night_family_is_seeded_and_grows_harsher(day_image: np.ndarray) -> None:
+    steps = [NIGHT_PRESETS[f"night-{level}"] for level in range(1, 6)]
+    assert steps == list(NIGHT_FAMILY.values())
+    for settings in steps:
+        first = degrade(day_image, settings, image_rng(settings.seed, "a.png"))
+        np.testing.assert_array_equal(
+            first, degrade(day_image, settings, image_rng(settings.seed, "a.png")))
+        assert np.any(first != degrade(day_image, settings, image_rng(settings.seed, "b.png")))
+        assert settings.gamma_domain == "encoded" and settings.auto_exposure_mode == "peak"
+    photons = [s.exposure * s.photons_at_white for s in steps]
+    assert photons == sorted(photons, reverse=True) and len(set(photons)) == 5
+    assert [s.gamma for s in steps] == sorted({s.gamma for s in steps})
+    assert [s.colour_gains for s in steps] == [SODIUM_GAINS, LED_GAINS] * 2 + [SODIUM_GAINS]
+
+
+def test_led_cast_is_blue_where_sodium_is_orange(ramp: np.ndarray) -> None:
+    led, sodium = (degrade(ramp, CLEAN.model_copy(update={"colour_gains": gains}),
+                           np.random.default_rng(0)).mean(axis=(0, 1))
+                   for gains in (LED_GAINS, SODIUM_GAINS))
+    assert led[2] > led[1] > led[0] and sodium[0] > sodium[1] > sodium[2]
 
 
 @pytest.fixture(scope="module")
