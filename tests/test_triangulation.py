@@ -1,8 +1,10 @@
 """Triangulation with known poses, on exact synthetic correspondences."""
 
+import re
 from pathlib import Path
 
 import numpy as np
+import pycolmap
 
 from rlocs_core.features import Features, Matches
 from rlocs_core.geometry import Camera, Pose
@@ -50,6 +52,18 @@ def test_exact_correspondences_give_the_true_points():
     np.testing.assert_allclose(result.points3d[ids], truth, atol=1e-4)
     for name in data.names:  # every keypoint observes the same point in all three images
         np.testing.assert_array_equal(result.point_ids[name], ids)
+
+
+def test_colmap_log_level_is_quiet_only_while_triangulating(capfd):
+    """COLMAP's level is process-wide: triangulation must give the caller's back."""
+    before = pycolmap.logging.minloglevel
+    pycolmap.logging.minloglevel = 1
+    try:
+        triangulate(scene()[2], 4.0, 1.5)
+        assert pycolmap.logging.minloglevel == 1
+    finally:
+        pycolmap.logging.minloglevel = before
+    assert not re.search(r"^I\d{4}", capfd.readouterr().err, re.M)  # no INFO line (glog)
 
 
 def test_noisy_correspondences_are_refined_and_filtered():

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,7 +47,6 @@ def triangulate(
     It triangulates, merges and completes tracks, then re-triangulates and runs a bundle
     adjustment of the points alone (poses and intrinsics held constant) before filtering.
     """
-    pycolmap.logging.minloglevel = 2  # COLMAP logs every image at INFO level
     reconstruction = pycolmap.Reconstruction()
     image_ids = {}
     for image_id, (name, camera, pose) in enumerate(
@@ -58,7 +59,8 @@ def triangulate(
         reconstruction.add_image_with_trivial_frame(image, pose.to_pycolmap())
         image_ids[name] = image_id
 
-    with tempfile.TemporaryDirectory(prefix="rlocs-triangulation-") as workdir:
+    with _colmap_errors_only(), \
+            tempfile.TemporaryDirectory(prefix="rlocs-triangulation-") as workdir:
         database_path = Path(workdir) / "database.db"
         _write_database(database_path, reconstruction, data, image_ids)
         options = triangulation_options(
@@ -69,6 +71,18 @@ def triangulate(
             options=options,
         )
     return _collect(result, data, image_ids, max_reprojection_error_px)
+
+
+@contextlib.contextmanager
+def _colmap_errors_only() -> Iterator[None]:
+    """COLMAP logs every image at INFO level: errors only while it triangulates, then the
+    process's level back (it is global, and not this module's to keep)."""
+    before = pycolmap.logging.minloglevel
+    pycolmap.logging.minloglevel = 2
+    try:
+        yield
+    finally:
+        pycolmap.logging.minloglevel = before
 
 
 def triangulation_options(
