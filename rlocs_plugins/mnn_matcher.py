@@ -1,12 +1,11 @@
-"""Mutual-nearest-neighbour matching with Lowe's ratio test, on torch (multi-threaded BLAS)."""
+"""Mutual-nearest-neighbour matching with Lowe's ratio test (the search: ``nearest_l2``)."""
 
 from __future__ import annotations
 
 import numpy as np
-import torch
 from pydantic import BaseModel, ConfigDict, Field
 
-from rlocs_core.features import Features, Matches
+from rlocs_core.features import Features, Matches, nearest_l2, nearest_l2_index
 from rlocs_core.interfaces import Matcher
 
 
@@ -31,34 +30,26 @@ class MutualNearestNeighbourMatcher(Matcher):
             return Matches.empty()
         if a.dimension != b.dimension:
             raise ValueError(f"descriptor sizes differ: {a.dimension} vs {b.dimension}")
-        da = torch.from_numpy(np.ascontiguousarray(a.descriptors, dtype=np.float32))
-        db = torch.from_numpy(np.ascontiguousarray(b.descriptors, dtype=np.float32))
-        norm_a, norm_b = (da * da).sum(1), (db * db).sum(1)
-        # |a-b|² = |a|² + |b|² - 2ab. Per row |a|² is constant, so rank by 2ab - |b|²: one
-        # matrix product and no full-size temporaries.
-        score_rows = torch.addmm(-norm_b[None], da, db.T, alpha=2.0)
         k = min(2, len(b))
-        best, nearest = score_rows.topk(k, dim=1)
-        del score_rows
-        d1 = (norm_a - best[:, 0]).clamp(min=0.0).sqrt()
-        keep = torch.ones(len(a), dtype=torch.bool)
-        score = torch.ones(len(a))
+        distances, nearest = nearest_l2(a.descriptors, b.descriptors, k)
+        d1 = distances[:, 0]
+        keep = np.ones(len(a), dtype=bool)
+        score = np.ones(len(a), dtype=np.float32)
         if k == 2:
-            d2 = (norm_a - best[:, 1]).clamp(min=0.0).sqrt()
-            ratio = d1 / d2.clamp(min=1e-12)
+            ratio = d1 / np.maximum(distances[:, 1], np.float32(1e-12))
             score = 1.0 - ratio
             if self.params.ratio_threshold < 1.0:
                 keep &= ratio < self.params.ratio_threshold
         if self.params.max_distance is not None:
             keep &= d1 <= self.params.max_distance
-        rows = torch.nonzero(keep).squeeze(1)
+        rows = np.flatnonzero(keep)
         columns = nearest[rows, 0]
         if self.params.mutual and len(rows):
             # The reverse search only for the columns that were chosen: far fewer than all,
             # and a row-wise argmax, which is several times faster than a column-wise one.
-            unique_columns, position = torch.unique(columns, return_inverse=True)
-            score_columns = torch.addmm(-norm_a[None], db[unique_columns], da.T, alpha=2.0)
-            mutual = score_columns.argmax(dim=1)[position] == rows
+            unique_columns, position = np.unique(columns, return_inverse=True)
+            reverse = nearest_l2_index(b.descriptors[unique_columns], a.descriptors)
+            mutual = reverse[position] == rows
             rows, columns = rows[mutual], columns[mutual]
-        indices = torch.stack([rows, columns], dim=1).numpy().astype(np.int64)
-        return Matches(indices, score[rows].numpy().astype(np.float32))
+        indices = np.stack([rows, columns], axis=1).astype(np.int64)
+        return Matches(indices, score[rows].astype(np.float32))

@@ -4,9 +4,9 @@ Lowe's ratio test between the two nearest distinct points."""
 from __future__ import annotations
 
 import numpy as np
-import torch
 from scipy.spatial import cKDTree
 
+from rlocs_core.features import nearest_l2
 from rlocs_core.localization.records import Correspondences
 
 # With several descriptors per point, the second-nearest distinct point is looked for
@@ -20,16 +20,10 @@ def knn_match(query_descriptors: np.ndarray, descriptors: np.ndarray, point_of: 
     d2 being the distance to the nearest descriptor of another point."""
     if len(query_descriptors) == 0 or len(descriptors) == 0:
         return Correspondences.empty()
-    q = torch.from_numpy(np.ascontiguousarray(query_descriptors, dtype=np.float32))
-    d = torch.from_numpy(np.ascontiguousarray(descriptors, dtype=np.float32))
-    norm_q, norm_d = (q * q).sum(1), (d * d).sum(1)
-    # Rank by 2qd - |d|² (|q|² is constant per row): one matrix product.
-    scores = torch.addmm(-norm_d[None], q, d.T, alpha=2.0)
     repeated_points = len(np.unique(point_of)) < len(point_of)
     k = min(NEIGHBOURS_FOR_ALL if repeated_points else 2, len(descriptors))
-    best, nearest = scores.topk(k, dim=1)
-    distances = (norm_q[:, None] - best).clamp(min=0.0).sqrt().numpy()
-    points = point_of[nearest.numpy()]
+    distances, nearest = nearest_l2(query_descriptors, descriptors, k)
+    points = point_of[nearest]
     other = points != points[:, :1]
     has_other = other.any(axis=1)
     second = np.where(has_other, distances[np.arange(len(points)), other.argmax(axis=1)], np.inf)
