@@ -11,25 +11,16 @@ from pathlib import Path
 from typing import Any
 
 from rlocs_core import __version__
-from rlocs_core.cli.evaluate_retrieval import command_evaluate_retrieval
-from rlocs_core.cli.workflows import (
-    DEFAULT_RECIPE,
-    command_demo,
-    command_evaluate,
-    command_localize,
-    command_map,
-    command_plugins,
-    command_recipe_check,
-    command_run,
-)
-from rlocs_core.config.catalog import command_recipe_list
+from rlocs_core.config.catalog import DEFAULT_RECIPE
 from rlocs_core.errors import RlocsError
-from rlocs_core.segmentation.evaluate import command_evaluate_segmentation
+
+_WORKFLOWS = "rlocs_core.cli.workflows"
 
 
 def _deferred(module: str, function: str) -> Callable[[Any], Any]:
-    """A handler importing ``module`` only when its command runs: torch, FastAPI and Ray are
-    slow to import, and the other commands need not wait for them."""
+    """A handler importing ``module`` only when its command runs: torch, scikit-learn,
+    FastAPI and Ray are slow to import, and `rlocs --help` or another command need not wait
+    for what it does not use (tests/test_cli_startup.py)."""
 
     def handler(args: Any) -> Any:
         return getattr(importlib.import_module(module), function)(args)
@@ -104,7 +95,7 @@ def _add_inspection_commands(add_command: Callable[..., argparse.ArgumentParser]
     plugins = add_command("plugins", help="list installed plugins",
                                   description="List every plugin found through entry points.")
     plugins.add_argument("--verbose", action="store_true", help="show each plugin's parameters")
-    plugins.set_defaults(handler=command_plugins)
+    plugins.set_defaults(handler=_deferred(_WORKFLOWS, "command_plugins"))
 
     recipe = add_command("recipe", help="recipe tools")
     recipe_commands = recipe.add_subparsers(dest="recipe_command", required=True)
@@ -114,13 +105,13 @@ def _add_inspection_commands(add_command: Callable[..., argparse.ArgumentParser]
                     "in, extends: merged and plugin versions.",
     )
     _add_recipe_arguments(check)
-    check.set_defaults(handler=command_recipe_check)
+    check.set_defaults(handler=_deferred(_WORKFLOWS, "command_recipe_check"))
     listing = recipe_commands.add_parser(
         "list", help="list the shipped recipes",
         description="Name and description of each recipe shipped with rlocs; give a name "
                     "where a recipe is asked for (e.g. --recipe default).",
     )
-    listing.set_defaults(handler=command_recipe_list)
+    listing.set_defaults(handler=_deferred("rlocs_core.config.catalog", "command_recipe_list"))
 
 
 def _add_mapping_commands(add_command: Callable[..., argparse.ArgumentParser]) -> None:
@@ -134,7 +125,7 @@ def _add_mapping_commands(add_command: Callable[..., argparse.ArgumentParser]) -
     mapping.add_argument("--mapping", type=Path, required=True, help="kapture mapping session")
     mapping.add_argument("--out", type=Path, required=True, help="map directory to write")
     _add_cache_arguments(mapping)
-    mapping.set_defaults(handler=command_map)
+    mapping.set_defaults(handler=_deferred(_WORKFLOWS, "command_map"))
 
     localize = add_command(
         "localize", help="localize a query session against a map",
@@ -146,7 +137,7 @@ def _add_mapping_commands(add_command: Callable[..., argparse.ArgumentParser]) -
     localize.add_argument("--map", type=Path, required=True, help="map directory")
     localize.add_argument("--query", type=Path, required=True, help="kapture query session")
     localize.add_argument("--out", type=Path, required=True, help="results directory to write")
-    localize.set_defaults(handler=command_localize)
+    localize.set_defaults(handler=_deferred(_WORKFLOWS, "command_localize"))
 
 
 EVALUATION_KINDS = ("localization", "segmentation", "retrieval")
@@ -180,7 +171,7 @@ def _add_evaluate_localization(kinds: Any) -> None:
     evaluate.add_argument("--out", type=Path, default=None,
                           help="directory for evaluation.json and evaluation.csv")
     _add_thresholds_argument(evaluate)
-    evaluate.set_defaults(handler=command_evaluate)
+    evaluate.set_defaults(handler=_deferred(_WORKFLOWS, "command_evaluate"))
 
 
 def _add_evaluate_segmentation(kinds: Any) -> None:
@@ -210,7 +201,8 @@ def _add_evaluate_segmentation(kinds: Any) -> None:
                           help="timed runs on a 1024x512 image (default 3; 0: no timing)")
     evaluate.add_argument("--limit", type=int, default=None, metavar="N",
                           help="evaluate the first N images only")
-    evaluate.set_defaults(handler=command_evaluate_segmentation)
+    evaluate.set_defaults(handler=_deferred("rlocs_core.segmentation.evaluate",
+                                            "command_evaluate_segmentation"))
 
 
 def _add_evaluate_retrieval(kinds: Any) -> None:
@@ -229,7 +221,8 @@ def _add_evaluate_retrieval(kinds: Any) -> None:
                           help="the table row's name (default: the first --ranks file's stem)")
     evaluate.add_argument("--out", type=Path, default=None,
                           help="directory for retrieval_evaluation.json and .csv")
-    evaluate.set_defaults(handler=command_evaluate_retrieval)
+    evaluate.set_defaults(handler=_deferred("rlocs_core.cli.evaluate_retrieval",
+                                            "command_evaluate_retrieval"))
 
 
 def _add_run_command(add_command: Callable[..., argparse.ArgumentParser]) -> None:
@@ -247,7 +240,7 @@ def _add_run_command(add_command: Callable[..., argparse.ArgumentParser]) -> Non
     run.add_argument("--out", type=Path, required=True, help="output directory")
     _add_cache_arguments(run)
     _add_thresholds_argument(run)
-    run.set_defaults(handler=command_run)
+    run.set_defaults(handler=_deferred(_WORKFLOWS, "command_run"))
 
 
 def _add_training_commands(add_command: Callable[..., argparse.ArgumentParser]) -> None:
@@ -407,7 +400,7 @@ def _add_demo_command(add_command: Callable[..., argparse.ArgumentParser]) -> No
                       help="a small street (320x240 pixels, 8 mapping images, 3 day and 3 "
                            "night queries): a quick check of an installation")
     _add_cache_arguments(demo)
-    demo.set_defaults(handler=command_demo)
+    demo.set_defaults(handler=_deferred(_WORKFLOWS, "command_demo"))
 
 
 def _merge_recipe_arguments(parser: argparse.ArgumentParser, args: Any) -> None:
