@@ -22,7 +22,8 @@ import torch
 from bench_common import write_results
 from torch.utils.flop_counter import FlopCounterMode
 
-from rlocs_core.segmentation.bisenetv2 import BiSeNetV2, load_network
+from rlocs_core.segmentation.bisenetv2.checkpoint import load_network
+from rlocs_core.segmentation.bisenetv2.network import BiSeNetV2
 from rlocs_core.segmentation.datasets import find_samples
 from rlocs_core.segmentation.metrics import mean_iou
 from rlocs_core.segmentation.training import CONFIGS_DIR, confusion_on, load_training_config

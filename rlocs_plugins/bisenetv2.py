@@ -7,19 +7,19 @@ training (``OUT/model.pt``, or ``OUT/checkpoint.pt`` mid-run) or its output dire
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import torch
 from pydantic import BaseModel, ConfigDict, Field
 
 from rlocs_core.errors import InputError
 from rlocs_core.interfaces import Segmenter
-from rlocs_core.registry.devices import choose_device
-from rlocs_core.registry.weights import file_sha256
-from rlocs_core.segmentation.bisenetv2 import load_network, predict_labels
-from rlocs_core.segmentation.bisenetv2.checkpoint import TRAIN_HINT
-from rlocs_plugins.learned import deterministic_inference, resize_to_max_size
+from rlocs_core.io.images import resize_to_max_size
+from rlocs_core.registry.torch_network import TorchNetworkPlugin, deterministic_inference
+from rlocs_core.segmentation.bisenetv2.config import TRAIN_HINT
+
+if TYPE_CHECKING:  # torch is imported when the network is built
+    import torch
 
 #: the files a training output directory holds, in the order they are preferred
 CHECKPOINT_NAMES = ("model.pt", "checkpoint.pt")
@@ -31,7 +31,6 @@ class BiSeNetV2Params(BaseModel):
     weights: str = Field("", description="a checkpoint written by `rlocs train segmenter` "
                          "(OUT/model.pt) or that command's output directory (required)")
     device: Literal["auto", "cpu", "cuda"] = Field("auto", description="auto: CUDA when present")
-    threads: int | None = Field(None, ge=1, description="torch CPU threads (process-wide)")
     max_size: int | None = Field(
         1024, ge=32, description="segment a copy whose longer side is at most this (the "
         "training scale of Cityscapes at 1024x512); labels come at full size; null: full size")
@@ -55,29 +54,28 @@ def checkpoint_path(spec: str) -> Path:
     return weights
 
 
-class BiSeNetV2Segmenter(Segmenter):
+class BiSeNetV2Segmenter(TorchNetworkPlugin, Segmenter):
     """Cityscapes train ids from the paper's BiSeNetV2 variant (docs/segmentation.md)."""
 
     name = "bisenetv2"
     Params = BiSeNetV2Params
 
-    def __init__(self, params: BaseModel | None = None) -> None:
-        super().__init__(params)
-        if self.params.threads is not None:
-            torch.set_num_threads(self.params.threads)
-        self.device = choose_device(self.params.device)
-        self.weights_path = checkpoint_path(self.params.weights)
-        self.network, _ = load_network(self.weights_path, self.device)
+    def locate_weights(self) -> Path:
+        return checkpoint_path(self.params.weights)
+
+    def build_network(self, weights: Path) -> torch.nn.Module:
+        from rlocs_core.segmentation.bisenetv2.checkpoint import load_network
+
+        return load_network(weights, self.device)[0]
 
     @classmethod
     def contract_params(cls) -> dict[str, Any] | str:
         return ("needs a checkpoint written by `rlocs train segmenter`; "
                 "tests/test_bisenetv2.py runs the contract on a freshly initialised one")
 
-    def weights_identity(self) -> str:
-        return file_sha256(self.weights_path)
-
     def segment(self, image: np.ndarray) -> np.ndarray:
+        from rlocs_core.segmentation.bisenetv2.inference import predict_labels
+
         resized, _ = resize_to_max_size(image, self.params.max_size)
         with deterministic_inference():
             return predict_labels(self.network, resized, size=image.shape[:2])

@@ -15,7 +15,6 @@ from typing import ClassVar
 import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
-from sklearn.cluster import MiniBatchKMeans
 
 from rlocs_core.errors import InputError
 from rlocs_core.interfaces import GlobalDescriptor
@@ -101,6 +100,9 @@ class DenseVLAD(GlobalDescriptor):
             return {name: self._vlad(root_sift(sift)) for name, sift in store.items()}
 
     def _fit_codebook(self, reservoir: DescriptorReservoir) -> None:
+        # scikit-learn takes a second to import: only a map build that fits pays for it
+        from sklearn.cluster import MiniBatchKMeans
+
         if reservoir.seen < self.params.clusters:
             raise InputError(
                 f"densevlad: {reservoir.seen} dense descriptors from the mapping images are "

@@ -9,14 +9,15 @@ base class maps to COLMAP's (pixel centre at i + 0.5).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import kornia.feature as KF
-import torch
 from pydantic import Field
-from torch import nn
 
 from rlocs_core.registry.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
 from rlocs_plugins.learned import Detections, LearnedFeatureParams, TorchLocalFeature
+
+if TYPE_CHECKING:  # torch and kornia are imported when a network is built
+    import torch
 
 ALIKED_WEIGHTS = (
     WeightsFile("aliked-n16.pth", "aliked",
@@ -50,7 +51,9 @@ class Aliked(TorchLocalFeature):
     Params = AlikedParams
     weights_files = ALIKED_WEIGHTS
 
-    def build_network(self, weights: Path) -> nn.Module:
+    def build_network(self, weights: Path) -> torch.nn.Module:
+        import kornia.feature as KF
+
         p = self.params
         network = KF.ALIKED(model_name="aliked-n16", max_num_keypoints=p.max_keypoints,
                             detection_threshold=p.detection_threshold, nms_radius=p.nms_radius)
@@ -77,7 +80,9 @@ class Disk(TorchLocalFeature):
     Params = DiskParams
     weights_files = DISK_WEIGHTS
 
-    def build_network(self, weights: Path) -> nn.Module:
+    def build_network(self, weights: Path) -> torch.nn.Module:
+        import kornia.feature as KF
+
         network = KF.DISK()
         checkpoint = load_checkpoint(weights)
         # cvlab-epfl's file holds the extractor's state dict under "extractor".

@@ -10,17 +10,22 @@ normalised by the image size, which ``Features.image_size`` carries.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
-import kornia.feature as KF
 import numpy as np
-import torch
 from pydantic import BaseModel, Field
 
 from rlocs_core.features import Features, Matches
 from rlocs_core.interfaces import Matcher
+from rlocs_core.registry.torch_network import (
+    TorchNetworkPlugin,
+    TorchPluginParams,
+    deterministic_inference,
+)
 from rlocs_core.registry.weights import WeightsFile, load_checkpoint, load_state_dict_strictly
-from rlocs_plugins.learned import TorchNetworkPlugin, TorchPluginParams, deterministic_inference
+
+if TYPE_CHECKING:  # torch and kornia are imported when the network is built
+    import torch
 
 LIGHTGLUE_ALIKED_WEIGHTS = (
     # kornia caches the same bytes in the torch hub cache as aliked_lightglue_v0-1_arxiv-pth.
@@ -60,6 +65,8 @@ class LightGlueAliked(TorchNetworkPlugin, Matcher):
 
     def build_network(self, weights: Path) -> torch.nn.Module:
         """kornia's LightGlue with ALIKED's architecture and no download, loaded strictly."""
+        import kornia.feature as KF
+
         p = self.params
         network = KF.LightGlue(features=None, **ALIKED_ARCHITECTURE,
                                filter_threshold=p.filter_threshold,
@@ -91,6 +98,8 @@ class LightGlueAliked(TorchNetworkPlugin, Matcher):
         if features.dimension != ALIKED_ARCHITECTURE["input_dim"]:
             raise ValueError(f"lightglue is trained on 128-D ALIKED descriptors, got "
                              f"{features.dimension}-D")
+        import torch
+
         width, height = features.image_size
         # COLMAP puts the first pixel centre at 0.5, kornia at 0. Clipping to the pixel
         # centres keeps border points inside [-1, 1] after normalisation, which kornia

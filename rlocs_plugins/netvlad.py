@@ -16,32 +16,28 @@ the architecture and key layout are tested with random weights, and without the 
 plugin fails at construction saying which file it needs and where it is published.
 """
 
+
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import torch
-import torch.nn.functional as F
-from numpy._core.multiarray import scalar
 from pydantic import BaseModel, ConfigDict, Field
-from torch import nn
-from torchvision.models.vgg import cfgs, make_layers
 
 from rlocs_core.errors import InputError
 from rlocs_core.interfaces import GlobalDescriptor
-from rlocs_core.registry.devices import choose_device
-from rlocs_core.registry.weights import (
-    WeightsFile,
-    file_sha256,
-    load_checkpoint,
-    load_state_dict_strictly,
-    resolve_weights,
+from rlocs_core.io.images import resize_to_max_size
+from rlocs_core.registry.torch_network import (
+    TorchNetworkPlugin,
+    deterministic_inference,
+    images_to_tensor,
 )
-from rlocs_plugins.learned import deterministic_inference, resize_to_max_size
+from rlocs_core.registry.weights import WeightsFile, resolve_weights
 
-ENCODER_DIM = 512
+if TYPE_CHECKING:  # torch is imported when the network is built
+    import torch
+
 DEFAULT_CHECKPOINT = "pittsburgh_WPCA4096.pth.tar"
 PUBLISHED = (
     "pytorch-NetVlad's Pittsburgh checkpoint (vgg16_netvlad_checkpoint/checkpoints/"
@@ -57,47 +53,6 @@ _RGB_MEAN = (0.485, 0.456, 0.406)
 _RGB_STD = (0.229, 0.224, 0.225)
 
 
-class NetVLADLayer(nn.Module):
-    """Soft-assignment VLAD: L2 per local descriptor, 1x1 conv + softmax over K clusters,
-    residuals to the centroids summed per cluster, intra-normalised, flattened, L2."""
-
-    def __init__(self, clusters: int = 64, dim: int = ENCODER_DIM, vladv2: bool = False):
-        super().__init__()
-        self.conv = nn.Conv2d(dim, clusters, kernel_size=1, bias=vladv2)
-        self.centroids = nn.Parameter(torch.rand(clusters, dim))
-
-    def forward(self, features: torch.Tensor) -> torch.Tensor:
-        """(B, K*D) descriptors of (B, D, H, W) feature maps."""
-        features = F.normalize(features, p=2, dim=1)
-        assignment = F.softmax(self.conv(features).flatten(2), dim=1)  # (B, K, HW)
-        flat = features.flatten(2)  # (B, D, HW)
-        # sum_p a_kp (x_p - c_k) = (A X^T)_k - (sum_p a_kp) c_k
-        vlad = torch.bmm(assignment, flat.transpose(1, 2))
-        vlad = vlad - assignment.sum(-1, keepdim=True) * self.centroids[None]
-        vlad = F.normalize(vlad, p=2, dim=2)
-        return F.normalize(vlad.flatten(1), p=2, dim=1)
-
-
-class NetVLADNet(nn.Module):
-    """``encoder`` (VGG16 to conv5_3), ``pool`` (NetVLAD) and optional ``WPCA``: the module
-    names of the checkpoints, so their ``state_dict`` loads without renaming."""
-
-    def __init__(self, clusters: int = 64, vladv2: bool = False, pca_dim: int | None = None):
-        super().__init__()
-        self.encoder = nn.Sequential(*list(make_layers(cfgs["D"]).children())[:-2])
-        self.pool = NetVLADLayer(clusters, ENCODER_DIM, vladv2)
-        if pca_dim is not None:
-            self.WPCA = nn.Sequential(
-                nn.Conv2d(clusters * ENCODER_DIM, pca_dim, kernel_size=1), nn.Flatten())
-
-    def forward(self, images: torch.Tensor, whiten: bool = True) -> torch.Tensor:
-        """(B, D) unit descriptors of ImageNet-normalised (B, 3, H, W) images."""
-        vlad = self.pool(self.encoder(images))
-        if whiten and hasattr(self, "WPCA"):
-            vlad = F.normalize(self.WPCA(vlad[:, :, None, None]), p=2, dim=1)
-        return vlad
-
-
 class NetVladParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -108,10 +63,9 @@ class NetVladParams(BaseModel):
     max_size: int | None = Field(640, ge=32, description="resize so the longer side is at "
                                  "most this (Patch-NetVLAD: 640x480); null: full size")
     device: Literal["auto", "cpu", "cuda"] = Field("auto", description="auto: CUDA when present")
-    threads: int | None = Field(None, ge=1, description="torch CPU threads (process-wide)")
 
 
-class NetVLAD(GlobalDescriptor):
+class NetVLAD(TorchNetworkPlugin, GlobalDescriptor):
     """NetVLAD (VGG16, K clusters from the checkpoint, optional WPCA), no fitted state."""
 
     name = "netvlad"
@@ -119,16 +73,16 @@ class NetVLAD(GlobalDescriptor):
 
     def __init__(self, params: NetVladParams | None = None) -> None:
         super().__init__(params)
-        if self.params.threads is not None:
-            torch.set_num_threads(self.params.threads)
-        self.device = choose_device(self.params.device)
-        self.weights_path = resolve_netvlad_checkpoint(self.params.weights)
-        self.network = load_netvlad(self.weights_path).to(self.device).eval()
-        self._mean = torch.tensor(_RGB_MEAN, device=self.device).view(1, 3, 1, 1)
-        self._std = torch.tensor(_RGB_STD, device=self.device).view(1, 3, 1, 1)
+        self._mean = _normalisation(_RGB_MEAN, self.device)
+        self._std = _normalisation(_RGB_STD, self.device)
 
-    def weights_identity(self) -> str:
-        return file_sha256(self.weights_path)
+    def locate_weights(self) -> Path:
+        return resolve_netvlad_checkpoint(self.params.weights)
+
+    def build_network(self, weights: Path) -> torch.nn.Module:
+        from rlocs_plugins.networks.netvlad import load_netvlad
+
+        return load_netvlad(weights)
 
     @classmethod
     def contract_params(cls) -> dict[str, Any] | str:
@@ -141,13 +95,17 @@ class NetVLAD(GlobalDescriptor):
 
     def describe(self, image: np.ndarray) -> np.ndarray:
         resized, _ = resize_to_max_size(image, self.params.max_size)
-        if resized.ndim == 2:  # grey: the network takes RGB
-            resized = np.repeat(resized[..., None], 3, axis=-1)
-        batch = torch.from_numpy(np.ascontiguousarray(resized)).to(self.device)
-        batch = batch.permute(2, 0, 1)[None].float().div_(255.0)
+        batch = images_to_tensor(resized[None], self.device)
         with deterministic_inference():
             vector = self.network((batch - self._mean) / self._std, self.params.whitening)
         return vector[0].float().cpu().numpy()
+
+
+def _normalisation(values: tuple[float, float, float], device: torch.device) -> torch.Tensor:
+    """A (1, 3, 1, 1) tensor of per-channel ``values`` on ``device``."""
+    import torch
+
+    return torch.tensor(values, device=device).view(1, 3, 1, 1)
 
 
 def resolve_netvlad_checkpoint(spec: str) -> Path:
@@ -158,39 +116,3 @@ def resolve_netvlad_checkpoint(spec: str) -> Path:
     except InputError as error:
         raise InputError(f"global_descriptor netvlad: params.weights {spec!r}: {error}. "
                          f"NetVLAD needs {PUBLISHED}; nothing is downloaded") from None
-
-
-def netvlad_state_dict(checkpoint: Any, path: Path) -> dict[str, torch.Tensor]:
-    """The network's tensors from a checkpoint (``{"state_dict": ...}`` or a bare state dict),
-    ``module.`` of ``nn.DataParallel`` removed."""
-    state = checkpoint.get("state_dict", checkpoint) if isinstance(checkpoint, dict) else None
-    if not isinstance(state, dict) or "pool.centroids" not in {
-            key.replace("module.", "") for key in state}:
-        raise InputError(f"weights file {path} is not a NetVLAD checkpoint: it has no "
-                         f"pool.centroids in its state_dict; give {PUBLISHED}")
-    return {key.replace("module.", ""): value for key, value in state.items()}
-
-
-def network_for(state: dict[str, torch.Tensor]) -> NetVLADNet:
-    """The architecture a state dict describes: K clusters, VLAD v2 bias, WPCA size."""
-    clusters = int(state["pool.centroids"].shape[0])
-    pca = state.get("WPCA.0.weight")
-    return NetVLADNet(clusters, vladv2="pool.conv.bias" in state,
-                      pca_dim=None if pca is None else int(pca.shape[0]))
-
-
-def load_netvlad(path: Path) -> NetVLADNet:
-    """The network of a checkpoint file, every key and shape checked."""
-    # Both repositories store recall figures as numpy scalars beside the tensors; numpy 1
-    # pickled them as numpy.core.multiarray.scalar, numpy 2 as numpy._core.multiarray.scalar.
-    with torch.serialization.safe_globals([(scalar, "numpy.core.multiarray.scalar"), scalar,
-                                           np.dtype, *_numpy_dtype_classes()]):
-        checkpoint = load_checkpoint(path)
-    state = netvlad_state_dict(checkpoint, path)
-    network = network_for(state)
-    load_state_dict_strictly(network, state, path)
-    return network
-
-
-def _numpy_dtype_classes() -> list[type]:
-    return [type(np.dtype(name)) for name in ("float64", "float32", "int64", "int32", "bool")]

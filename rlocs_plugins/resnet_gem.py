@@ -13,25 +13,27 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import torch
 from pydantic import BaseModel, ConfigDict, Field
-from torch.nn import functional
 
 from rlocs_core.errors import InputError
 from rlocs_core.interfaces import GlobalDescriptor
-from rlocs_core.registry.devices import choose_device
-from rlocs_core.registry.weights import WeightsFile, file_sha256, resolve_weights
-from rlocs_core.retrieval.training.network import ResNetGeM, load_network
-from rlocs_plugins.image_ops import l2_normalise
-from rlocs_plugins.learned import (
-    _groups_by_shape,
-    _to_tensor,
+from rlocs_core.io.images import resize_to_max_size
+from rlocs_core.registry.torch_network import (
+    TorchNetworkPlugin,
     deterministic_inference,
-    resize_to_max_size,
+    groups_by_shape,
+    images_to_tensor,
 )
+from rlocs_core.registry.weights import WeightsFile, resolve_weights
+from rlocs_plugins.image_ops import l2_normalise
+
+if TYPE_CHECKING:  # torch is imported when the network is built
+    import torch
+
+    from rlocs_core.retrieval.training.network import ResNetGeM
 
 #: the file `rlocs train retrieval` writes; searched for like any weights file
 CHECKPOINT_NAME = "resnet_gem.pt"
@@ -61,10 +63,9 @@ class ResNetGemParams(BaseModel):
                                  "most this; null: full size")
     batch_size: int = Field(8, ge=1, description="mapping images per network call")
     device: Literal["auto", "cpu", "cuda"] = Field("auto", description="auto: CUDA when present")
-    threads: int | None = Field(None, ge=1, description="torch CPU threads (process-wide)")
 
 
-class ResNetGem(GlobalDescriptor):
+class ResNetGem(TorchNetworkPlugin, GlobalDescriptor):
     """ResNet-GeM (FC + BatchNorm1d to ``dim``) descriptor, optionally PCA-whitened."""
 
     name = "resnet_gem"
@@ -74,15 +75,16 @@ class ResNetGem(GlobalDescriptor):
         super().__init__(params)
         # only the whitening is fitted; mapping batches through fit_describe either way
         self.requires_fit = self.params.whitening  # type: ignore[misc]
-        if self.params.threads is not None:
-            torch.set_num_threads(self.params.threads)
-        self.device = choose_device(self.params.device)
-        self.weights_path = resolve_checkpoint(self.params.weights)
-        self.network = self._load(self.weights_path).to(self.device).eval()
         self._mean: np.ndarray | None = None
         self._projection: np.ndarray | None = None
 
-    def _load(self, path: Path) -> ResNetGeM:
+    def locate_weights(self) -> Path:
+        return resolve_checkpoint(self.params.weights)
+
+    def build_network(self, path: Path) -> ResNetGeM:
+        """The checkpoint's network, whose depth and size must be the params'."""
+        from rlocs_core.retrieval.training.network import load_network
+
         network = load_network(path)
         config = network.config
         for key in ("depth", "dim"):
@@ -95,11 +97,10 @@ class ResNetGem(GlobalDescriptor):
                 )
         return network
 
-    def weights_identity(self) -> str:
-        return file_sha256(self.weights_path)
-
     @classmethod
     def contract_params(cls) -> dict[str, Any] | str:
+        from rlocs_core.retrieval.training.network import load_network
+
         try:
             config = load_network(resolve_checkpoint(CHECKPOINT_NAME)).config
         except InputError as error:
@@ -122,8 +123,8 @@ class ResNetGem(GlobalDescriptor):
 
     def _describe_resized(self, images: list[np.ndarray]) -> list[np.ndarray]:
         results: list[np.ndarray] = [np.empty(0)] * len(images)
-        for indices in _groups_by_shape(images):
-            batch = _to_tensor(np.stack([images[i] for i in indices]), self.device)
+        for indices in groups_by_shape(images):
+            batch = images_to_tensor(np.stack([images[i] for i in indices]), self.device)
             with deterministic_inference():
                 vectors = self._multiscale(batch).float().cpu().numpy()
             for i, vector in zip(indices, vectors, strict=True):
@@ -133,6 +134,8 @@ class ResNetGem(GlobalDescriptor):
     def _multiscale(self, batch: torch.Tensor) -> torch.Tensor:
         if not self.params.multiscale:
             return self.network(batch)
+        from torch.nn import functional
+
         total = sum(self.network(_rescaled(batch, scale)) for scale in MULTISCALE)
         return functional.normalize(total, dim=1)  # type: ignore[arg-type]
 
@@ -242,6 +245,8 @@ def resolve_checkpoint(spec: str) -> Path:
 
 
 def _rescaled(batch: torch.Tensor, scale: float) -> torch.Tensor:
+    from torch.nn import functional
+
     if scale == 1.0:
         return batch
     return functional.interpolate(batch, scale_factor=scale, mode="bilinear",

@@ -11,17 +11,14 @@ from torchvision.ops import DeformConv2d
 
 from rlocs_core.errors import InputError
 from rlocs_core.registry.discovery import default_registry
-from rlocs_core.segmentation.bisenetv2 import (
-    BiSeNetV2,
-    BiSeNetV2Config,
-    load_network,
-    save_checkpoint,
-)
+from rlocs_core.segmentation.bisenetv2.checkpoint import load_network, save_checkpoint
+from rlocs_core.segmentation.bisenetv2.config import BiSeNetV2Config
 from rlocs_core.segmentation.bisenetv2.context import (
     ASPP,
     InterlacedSparseSelfAttention,
 )
 from rlocs_core.segmentation.bisenetv2.heads import ESPCNHead
+from rlocs_core.segmentation.bisenetv2.network import BiSeNetV2
 from rlocs_core.segmentation.training import CONFIGS_DIR, load_training_config
 from rlocs_core.testing import check_plugin
 from rlocs_plugins.bisenetv2 import BiSeNetV2Params, BiSeNetV2Segmenter

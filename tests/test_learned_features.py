@@ -9,9 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from pydantic import ValidationError
 from torch import nn
 
 from rlocs_core.errors import InputError, PluginError
+from rlocs_core.io.images import resize_to_max_size
 from rlocs_core.registry.components import Components
 from rlocs_core.registry.devices import choose_device
 from rlocs_core.registry.recipes import load_recipe
@@ -23,10 +25,11 @@ from rlocs_plugins.learned import (
     LearnedFeatureParams,
     TorchLocalFeature,
     network_to_colmap,
-    resize_to_max_size,
 )
-from rlocs_plugins.r2d2 import R2D2, R2D2Params, load_r2d2, network_from_constructor
-from rlocs_plugins.superpoint import SuperPoint, SuperPointNet, SuperPointParams
+from rlocs_plugins.networks.r2d2 import load_r2d2, network_from_constructor
+from rlocs_plugins.networks.superpoint import SuperPointNet
+from rlocs_plugins.r2d2 import R2D2, R2D2Params
+from rlocs_plugins.superpoint import SuperPoint, SuperPointParams
 from tests.conftest import REPO, SHARED
 
 WEIGHTS = SHARED / "weights"
@@ -323,11 +326,11 @@ def test_resize_scale_and_mapping():
     assert resize_to_max_size(image, 2000)[0] is image
 
 
-def test_threads_are_set(tmp_path):
+def test_plugins_leave_torch_threads_alone(tmp_path):
+    """torch's thread count is process-wide: no plugin param sets it (the last built won)."""
     (tmp_path / "w.pth").write_bytes(b"")
+    with pytest.raises(ValidationError, match="threads"):
+        LearnedFeatureParams(weights=str(tmp_path / "w.pth"), threads=1)
     before = torch.get_num_threads()
-    try:
-        _Centroid(LearnedFeatureParams(weights=str(tmp_path / "w.pth"), threads=1))
-        assert torch.get_num_threads() == 1
-    finally:
-        torch.set_num_threads(before)
+    _Centroid(LearnedFeatureParams(weights=str(tmp_path / "w.pth")))
+    assert torch.get_num_threads() == before

@@ -16,12 +16,8 @@ from rlocs_core.io.images import read_image
 from rlocs_core.segmentation.labels import CITYSCAPES_GROUPS
 from rlocs_core.testing import check_plugin, contract_instance
 from rlocs_plugins.deeplab_edgetpu import DeepLabEdgeTPU, DeepLabEdgeTPUParams
-from rlocs_plugins.espnetv2 import (
-    ESPNetv2,
-    ESPNetv2Params,
-    ESPNetv2Segmentation,
-    load_espnetv2,
-)
+from rlocs_plugins.espnetv2 import ESPNetv2, ESPNetv2Params
+from rlocs_plugins.networks.espnetv2 import ESPNetv2Segmentation, load_espnetv2
 from tests.conftest import SHARED, STRECHA_SKIP
 
 WEIGHTS = SHARED / "weights"

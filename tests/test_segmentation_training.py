@@ -12,7 +12,8 @@ import torch
 
 from rlocs_core.cli.main import main
 from rlocs_core.errors import InputError, RecipeError
-from rlocs_core.segmentation.bisenetv2 import BiSeNetV2, load_network
+from rlocs_core.segmentation.bisenetv2.checkpoint import load_network
+from rlocs_core.segmentation.bisenetv2.network import BiSeNetV2
 from rlocs_core.segmentation.datasets import (
     AugmentConfig,
     TrainingStream,

@@ -50,3 +50,20 @@ def looks_complete(data: np.ndarray) -> bool:
     if head.startswith(b"\x89PNG"):
         return b"IEND" in data[-16:].tobytes()
     return True
+
+
+def resize_to_max_size(image: np.ndarray, max_size: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """The image with its longer side at most ``max_size`` (never enlarged; None: as it is),
+    and the (x, y) scale new / old.
+
+    INTER_AREA averages the pixels a target pixel covers (no aliasing). Like every OpenCV
+    resize it maps continuous coordinates with pixel centres at i + 0.5 by the plain scale,
+    so a point at X in the original is at X * scale in the result, in COLMAP convention.
+    """
+    height, width = image.shape[:2]
+    if max_size is None or max(height, width) <= max_size:
+        return image, np.ones(2)
+    factor = max_size / max(height, width)
+    size = (max(1, round(width * factor)), max(1, round(height * factor)))
+    resized = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    return resized, np.array([size[0] / width, size[1] / height])

@@ -7,7 +7,6 @@ final estimate, which pools only the winning cluster's correspondences.
 from __future__ import annotations
 
 import numpy as np
-from sklearn.cluster import DBSCAN
 
 from rlocs_core.config.settings import ClusteringSettings
 from rlocs_core.geometry import Pose, rotation_error_deg
@@ -36,6 +35,9 @@ def cluster_candidates(candidates: list[Candidate], settings: ClusteringSettings
     if settings.method == "none":
         labels = np.zeros(len(verified), np.int64)
     else:
+        # scikit-learn takes a second to import: not for the CLI's commands that only check
+        from sklearn.cluster import DBSCAN
+
         distances = pose_distances([c.fit.cam_from_world for c in verified],
                                    settings.position_scale_m, settings.rotation_scale_deg)
         labels = DBSCAN(eps=settings.eps, min_samples=settings.min_samples,

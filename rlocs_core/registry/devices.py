@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
-import torch
+from typing import TYPE_CHECKING
 
 from rlocs_core.errors import PluginError
+
+if TYPE_CHECKING:  # imported when a device is chosen: the registry loads without torch
+    import torch
 
 
 def choose_device(choice: str) -> torch.device:
     """``auto`` is CUDA when torch sees a GPU, else CPU; ``cuda`` without one is an error."""
+    import torch
+
     if choice == "cuda" and not torch.cuda.is_available():
         raise PluginError("device: cuda was asked for, but torch sees no CUDA GPU; use "
                           "device: auto or cpu")

@@ -21,12 +21,13 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
-
-import torch
+from typing import TYPE_CHECKING, Any
 
 from rlocs_core.errors import InputError
 from rlocs_core.registry.digests import file_digest
+
+if TYPE_CHECKING:  # torch is imported where used: the registry loads without it
+    import torch
 
 WEIGHTS_ENV = "RLOCS_WEIGHTS"
 
@@ -51,6 +52,8 @@ class WeightsFile:
 
 def hub_checkpoints() -> Path:
     """The torch hub cache directory for checkpoints (``$TORCH_HOME/hub/checkpoints``)."""
+    import torch
+
     return Path(torch.hub.get_dir()) / "checkpoints"
 
 
@@ -156,6 +159,8 @@ def _check_sha256(path: Path, entry: WeightsFile) -> None:
 
 def download_weights(entry: WeightsFile) -> Path:
     """Fetch ``entry`` into the torch hub cache, checking its sha256 (only when asked)."""
+    import torch
+
     target = hub_checkpoints() / entry.name
     target.parent.mkdir(parents=True, exist_ok=True)
     try:
@@ -183,6 +188,8 @@ def load_checkpoint(path: Path, trusted: bool = False) -> Any:
     a checkpoint the safe unpickler refuses may be unpickled in full.
     """
     import pickle
+
+    import torch
 
     try:
         try:

@@ -28,18 +28,15 @@ from tqdm import tqdm
 
 from rlocs_core.errors import InputError, RecipeError
 from rlocs_core.execution.outputs import MARKER, MARKER_TEXT, check_output_directory, write_json
-from rlocs_core.segmentation.bisenetv2 import (
-    BiSeNetV2,
-    BiSeNetV2Config,
-    normalise,
-    predict_labels,
-)
 from rlocs_core.segmentation.bisenetv2.checkpoint import (
     load_state_strictly,
     read_checkpoint,
     save_checkpoint,
     versions,
 )
+from rlocs_core.segmentation.bisenetv2.config import BiSeNetV2Config
+from rlocs_core.segmentation.bisenetv2.inference import predict_labels
+from rlocs_core.segmentation.bisenetv2.network import BiSeNetV2, normalise
 from rlocs_core.segmentation.datasets import (
     IGNORE_INDEX,
     AugmentConfig,

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from rlocs_core.errors import InputError
-from rlocs_core.io.images import read_image
+from rlocs_core.io.images import read_image, resize_to_max_size
 
 GLDV2_TRAIN_HEADER = ["id", "url", "landmark_id"]
 GLDV2_CLEAN_HEADER = ["landmark_id", "images"]
@@ -167,18 +167,10 @@ class ImageStore:
     def __getitem__(self, index: int) -> np.ndarray:
         if self._kept is not None and index in self._kept:
             return self._kept[index]
-        image = _downscaled(read_image(self.paths[index]), self.max_side)
+        image = resize_to_max_size(read_image(self.paths[index]), self.max_side)[0]
         if self._kept is not None:
             self._kept[index] = image
         return image
-
-
-def _downscaled(image: np.ndarray, max_side: int) -> np.ndarray:
-    factor = max_side / max(image.shape[:2])
-    if factor >= 1.0:
-        return image
-    size = (max(1, round(image.shape[1] * factor)), max(1, round(image.shape[0] * factor)))
-    return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
 
 
 @dataclass(frozen=True)

@@ -20,12 +20,11 @@ from pydantic import ValidationError
 
 from rlocs_core import __version__
 from rlocs_core.errors import InputError
-from rlocs_core.segmentation.bisenetv2.config import BiSeNetV2Config
+from rlocs_core.segmentation.bisenetv2.config import TRAIN_HINT, BiSeNetV2Config
 from rlocs_core.segmentation.bisenetv2.network import BiSeNetV2
 
 FORMAT = "rlocs-bisenetv2"
 FORMAT_VERSION = 1
-TRAIN_HINT = "train one with `rlocs train segmenter --data DIR --out OUT` (it writes OUT/model.pt)"
 
 
 def versions() -> dict[str, str]:

@@ -11,6 +11,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+#: how to get a checkpoint, there being no published weights
+TRAIN_HINT = "train one with `rlocs train segmenter --data DIR --out OUT` (it writes OUT/model.pt)"
+
 
 class BiSeNetV2Config(BaseModel):
     """What to build. Saved in every checkpoint, so a checkpoint rebuilds its own network."""
