@@ -19,7 +19,7 @@ from rlocs_core.localization import Candidate, Inliers, Localizer, QueryResult
 from rlocs_core.localization.records import Iteration, Uncertainty
 from rlocs_core.maps.scene_map import RECIPE_SNAPSHOT, load_map
 from rlocs_core.registry.recipes import load_recipe
-from rlocs_core.service import ServiceSettings, load_service
+from rlocs_core.service.app import load_service
 from rlocs_core.service.schemas import (
     CandidateRecord,
     InliersRecord,
@@ -28,6 +28,7 @@ from rlocs_core.service.schemas import (
     UncertaintyRecord,
 )
 from rlocs_core.service.server import BackgroundServer
+from rlocs_core.service.settings import ServiceSettings
 
 MAX_IMAGE_BYTES = 1 << 20  # the synthetic PNGs are ~150 kB
 SERVICE_EXTRAS = {"inlier_points3d"}

@@ -4,41 +4,35 @@ Localization datasets become ``OUT/mapping``, ``OUT/query`` (kapture sessions) a
 ``OUT/ground_truth/trajectories.txt`` where the query poses are public (see
 :mod:`.layout`); segmentation and retrieval datasets keep their own layout, normalised.
 Every output carries ``OUT/rlocs_dataset.json``. docs/importers.md has the details.
+
+Each importer's module is imported when it runs: `rlocs --help` lists the datasets without
+waiting for kapture, PIL and pycolmap.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import importlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from rlocs_core.errors import InputError
-from rlocs_core.importers.aachen import import_aachen
-from rlocs_core.importers.cambridge import import_cambridge
-from rlocs_core.importers.cityscapes import import_cityscapes
-from rlocs_core.importers.colmap_model import import_colmap
-from rlocs_core.importers.inloc import import_inloc
-from rlocs_core.importers.layout import (
-    GROUND_TRUTH,
-    METADATA,
-    LocalizationDataset,
-    write_localization_dataset,
-)
-from rlocs_core.importers.revisited import DATASETS as REVISITED
-from rlocs_core.importers.revisited import import_revisited
-from rlocs_core.importers.seven_scenes import import_7scenes
 
-LOCALIZATION_IMPORTERS: dict[str, Callable[[Path, Any], LocalizationDataset]] = {
-    "aachen": import_aachen,
-    "inloc": import_inloc,
-    "cambridge": import_cambridge,
-    "7scenes": import_7scenes,
-    "colmap": import_colmap,
+#: the file every import writes into OUT: what was imported, counts, where its parts are
+METADATA = "rlocs_dataset.json"
+#: each localization dataset's importer: (module of this package, function)
+LOCALIZATION_IMPORTERS: dict[str, tuple[str, str]] = {
+    "aachen": ("aachen", "import_aachen"),
+    "inloc": ("inloc", "import_inloc"),
+    "cambridge": ("cambridge", "import_cambridge"),
+    "7scenes": ("seven_scenes", "import_7scenes"),
+    "colmap": ("colmap_model", "import_colmap"),
 }
+#: the retrieval datasets of importers/revisited.py
+REVISITED = ("roxford5k", "rparis6k")
 DATASETS = (*LOCALIZATION_IMPORTERS, "cityscapes", *REVISITED)
 
-__all__ = ["DATASETS", "GROUND_TRUTH", "METADATA", "ImportOptions", "import_dataset"]
+__all__ = ["DATASETS", "METADATA", "ImportOptions", "import_dataset"]
 
 
 @dataclass
@@ -62,10 +56,18 @@ def import_dataset(dataset: str, src: Path, out: Path, options: Any = None,
         raise InputError(f"source directory {src} does not exist; give the folder the "
                          f"{dataset} download was extracted into")
     if dataset in LOCALIZATION_IMPORTERS:
-        imported = LOCALIZATION_IMPORTERS[dataset](src, options)
-        return write_localization_dataset(imported, out, [src], copy, show_progress)
+        from rlocs_core.importers.layout import write_localization_dataset
+
+        module, function = LOCALIZATION_IMPORTERS[dataset]
+        importer = getattr(importlib.import_module(f"rlocs_core.importers.{module}"), function)
+        return write_localization_dataset(importer(src, options), out, [src], copy,
+                                          show_progress)
     if dataset == "cityscapes":
+        from rlocs_core.importers.cityscapes import import_cityscapes
+
         return import_cityscapes(src, out, options, copy, show_progress)
     if dataset in REVISITED:
+        from rlocs_core.importers.revisited import import_revisited
+
         return import_revisited(dataset, src, out, copy, show_progress)
     raise InputError(f"unknown dataset {dataset!r}; choose one of {', '.join(DATASETS)}")

@@ -4,9 +4,7 @@
 ``pool`` (bounded worker pool of localizers), ``guard`` (checks before the body is
 read), ``schemas`` (response models), ``errors`` (JSON errors), ``app`` (the routes),
 ``page`` (``/``), ``server`` and ``command`` (running it). See docs/service.md.
+
+Nothing is imported here: ``rlocs --help`` reads ``settings`` (pydantic only) for the
+defaults it shows, and should not wait for FastAPI and the localizer.
 """
-
-from rlocs_core.service.app import create_app, load_service
-from rlocs_core.service.settings import ServiceSettings
-
-__all__ = ["ServiceSettings", "create_app", "load_service"]
