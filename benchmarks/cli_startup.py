@@ -3,7 +3,9 @@ check default`, each run in a fresh process, and whether it imported torch or sc
 
 Each command runs ``--repeats`` times as ``python -m rlocs_core.cli.main ...`` (what the
 ``rlocs`` script runs); a bare ``python -c pass`` gives the interpreter's own start-up for
-comparison. One more run per command reports which heavy packages it imported.
+comparison. One more run per command, untimed, reports which heavy packages it imported
+and leaves the bytecode cached, as an installed rlocs has it (PYTHONDONTWRITEBYTECODE is
+cleared for the children).
 
     .venv/bin/python benchmarks/cli_startup.py [--repeats 7] [--repo DIR]
 
@@ -44,8 +46,10 @@ print("imported:", json.dumps([m for m in {heavy!r} if m in sys.modules]), file=
 
 
 def _environment(repo: Path) -> dict[str, str]:
-    """This environment with ``repo`` first on the module path."""
-    return {**os.environ, "PYTHONPATH": os.pathsep.join(
+    """This environment with ``repo`` first on the module path, bytecode written."""
+    environment = {key: value for key, value in os.environ.items()
+                   if key != "PYTHONDONTWRITEBYTECODE"}
+    return {**environment, "PYTHONPATH": os.pathsep.join(
         [str(repo), *filter(None, [os.environ.get("PYTHONPATH")])])}
 
 
