@@ -33,7 +33,12 @@ from rlocs_core.registry.torch_network import (
     deterministic_inference,
     images_to_tensor,
 )
-from rlocs_core.registry.weights import WeightsFile, resolve_weights
+from rlocs_core.registry.weights import (
+    WeightsFile,
+    load_checkpoint,
+    load_state_dict_strictly,
+    resolve_weights,
+)
 
 if TYPE_CHECKING:  # torch is imported when the network is built
     import torch
@@ -80,8 +85,6 @@ class NetVLAD(TorchNetworkPlugin, GlobalDescriptor):
         return resolve_netvlad_checkpoint(self.params.weights)
 
     def build_network(self, weights: Path) -> torch.nn.Module:
-        from rlocs_plugins.networks.netvlad import load_netvlad
-
         return load_netvlad(weights)
 
     @classmethod
@@ -116,3 +119,44 @@ def resolve_netvlad_checkpoint(spec: str) -> Path:
     except InputError as error:
         raise InputError(f"global_descriptor netvlad: params.weights {spec!r}: {error}. "
                          f"NetVLAD needs {PUBLISHED}; nothing is downloaded") from None
+
+
+def netvlad_state_dict(checkpoint: Any, path: Path) -> dict[str, torch.Tensor]:
+    """The network's tensors from a checkpoint (``{"state_dict": ...}`` or a bare state dict),
+    ``module.`` of ``nn.DataParallel`` removed."""
+    state = checkpoint.get("state_dict", checkpoint) if isinstance(checkpoint, dict) else None
+    if not isinstance(state, dict) or "pool.centroids" not in {
+            key.replace("module.", "") for key in state}:
+        raise InputError(f"weights file {path} is not a NetVLAD checkpoint: it has no "
+                         f"pool.centroids in its state_dict; give {PUBLISHED}")
+    return {key.replace("module.", ""): value for key, value in state.items()}
+
+
+def network_for(state: dict[str, torch.Tensor]) -> torch.nn.Module:
+    """The architecture a state dict describes: K clusters, VLAD v2 bias, WPCA size."""
+    from rlocs_plugins.networks.netvlad import NetVLADNet
+
+    clusters = int(state["pool.centroids"].shape[0])
+    pca = state.get("WPCA.0.weight")
+    return NetVLADNet(clusters, vladv2="pool.conv.bias" in state,
+                      pca_dim=None if pca is None else int(pca.shape[0]))
+
+
+def load_netvlad(path: Path) -> torch.nn.Module:
+    """The network of a checkpoint file, every key and shape checked."""
+    import torch
+    from numpy._core.multiarray import scalar
+
+    # Both repositories store recall figures as numpy scalars beside the tensors; numpy 1
+    # pickled them as numpy.core.multiarray.scalar, numpy 2 as numpy._core.multiarray.scalar.
+    with torch.serialization.safe_globals([(scalar, "numpy.core.multiarray.scalar"), scalar,
+                                           np.dtype, *_numpy_dtype_classes()]):
+        checkpoint = load_checkpoint(path)
+    state = netvlad_state_dict(checkpoint, path)
+    network = network_for(state)
+    load_state_dict_strictly(network, state, path)
+    return network
+
+
+def _numpy_dtype_classes() -> list[type]:
+    return [type(np.dtype(name)) for name in ("float64", "float32", "int64", "int32", "bool")]

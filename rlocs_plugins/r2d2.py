@@ -19,7 +19,13 @@ from typing import TYPE_CHECKING
 
 from pydantic import Field
 
-from rlocs_core.registry.weights import WeightsFile
+from rlocs_core.errors import InputError
+from rlocs_core.registry.weights import (
+    WeightsFile,
+    load_checkpoint,
+    load_state_dict_strictly,
+    official_by_content,
+)
 from rlocs_plugins.learned import Detections, LearnedFeatureParams, TorchLocalFeature
 
 if TYPE_CHECKING:
@@ -55,11 +61,29 @@ class R2D2(TorchLocalFeature):
     weights_files = R2D2_WEIGHTS
 
     def build_network(self, weights: Path) -> torch.nn.Module:
-        from rlocs_plugins.networks.r2d2 import load_r2d2
-
         return load_r2d2(weights)
 
     def detect(self, images: torch.Tensor) -> list[Detections]:
         from rlocs_plugins.networks.r2d2 import detect
 
-        return detect(self.network, images, self.params)  # type: ignore[arg-type]
+        return detect(self.network, images, self.params)
+
+
+def load_r2d2(path: Path) -> torch.nn.Module:
+    """naver's checkpoint format: a dict with ``net`` (constructor string) and ``state_dict``
+    (keys prefixed ``module.`` when saved from DataParallel)."""
+    from rlocs_plugins.networks.r2d2 import network_from_constructor
+
+    # faster2d2_WASF_N16.pt keeps its training log, a defaultdict, which torch's safe
+    # unpickler cannot rebuild: naver's two files are unpickled in full only once their
+    # sha256 proves them the published bytes; any other file loads with weights_only=True.
+    trusted = official_by_content(path, R2D2_WEIGHTS) is not None
+    checkpoint = load_checkpoint(path, trusted=trusted)
+    if not isinstance(checkpoint, dict) or not {"net", "state_dict"} <= set(checkpoint):
+        raise InputError(f"weights file {path} is not an R2D2 checkpoint of naver/r2d2 (a "
+                         "dict with 'net' and 'state_dict')")
+    network = network_from_constructor(str(checkpoint["net"]), path)
+    state = {key.removeprefix("module."): value
+             for key, value in checkpoint["state_dict"].items()}
+    load_state_dict_strictly(network, state, path)
+    return network

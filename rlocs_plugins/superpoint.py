@@ -62,4 +62,4 @@ class SuperPoint(TorchLocalFeature):
     def detect(self, images: torch.Tensor) -> list[Detections]:
         from rlocs_plugins.networks.superpoint import detect
 
-        return detect(self.network, images, self.params)  # type: ignore[arg-type]
+        return detect(self.network, images, self.params)

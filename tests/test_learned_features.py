@@ -26,9 +26,9 @@ from rlocs_plugins.learned import (
     TorchLocalFeature,
     network_to_colmap,
 )
-from rlocs_plugins.networks.r2d2 import load_r2d2, network_from_constructor
+from rlocs_plugins.networks.r2d2 import network_from_constructor
 from rlocs_plugins.networks.superpoint import SuperPointNet
-from rlocs_plugins.r2d2 import R2D2, R2D2Params
+from rlocs_plugins.r2d2 import R2D2, R2D2Params, load_r2d2
 from rlocs_plugins.superpoint import SuperPoint, SuperPointParams
 from tests.conftest import REPO, SHARED
 

@@ -14,8 +14,8 @@ from rlocs_core.errors import InputError
 from rlocs_core.registry.discovery import default_registry
 from rlocs_core.testing import check_global_descriptor
 from rlocs_core.testing.contracts import textured_image
-from rlocs_plugins.netvlad import NetVLAD, NetVladParams
-from rlocs_plugins.networks.netvlad import NetVLADLayer, NetVLADNet, load_netvlad
+from rlocs_plugins.netvlad import NetVLAD, NetVladParams, load_netvlad
+from rlocs_plugins.networks.netvlad import NetVLADLayer, NetVLADNet
 
 # Small networks on CPU: see tests/conftest.py, one_thread_per_library.
 pytestmark = pytest.mark.usefixtures("single_threaded")

@@ -18,8 +18,6 @@ from typing import Any
 
 from rlocs_core.errors import InputError
 
-#: the file every import writes into OUT: what was imported, counts, where its parts are
-METADATA = "rlocs_dataset.json"
 #: each localization dataset's importer: (module of this package, function)
 LOCALIZATION_IMPORTERS: dict[str, tuple[str, str]] = {
     "aachen": ("aachen", "import_aachen"),
@@ -32,7 +30,7 @@ LOCALIZATION_IMPORTERS: dict[str, tuple[str, str]] = {
 REVISITED = ("roxford5k", "rparis6k")
 DATASETS = (*LOCALIZATION_IMPORTERS, "cityscapes", *REVISITED)
 
-__all__ = ["DATASETS", "METADATA", "ImportOptions", "import_dataset"]
+__all__ = ["DATASETS", "ImportOptions", "import_dataset"]
 
 
 @dataclass

@@ -26,8 +26,7 @@ from tqdm import tqdm
 from rlocs_core import __version__
 from rlocs_core.errors import InputError
 from rlocs_core.execution.outputs import atomic_directory, write_json
-from rlocs_core.importers import METADATA
-from rlocs_core.importers.layout import image_size, transfer_files
+from rlocs_core.importers.layout import METADATA, image_size, transfer_files
 from rlocs_core.segmentation.labels import IGNORE_ID as IGNORE
 
 IMAGE_SUFFIX = "_leftImg8bit.png"

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from rlocs_core.importers import DATASETS, METADATA, import_dataset
+from rlocs_core.importers import DATASETS, import_dataset
 
 
 def add_import_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,14 +39,17 @@ def add_import_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def command_import(args: Any) -> None:
+    # Here, not at the top: the layout imports kapture, and `rlocs --help` builds the parser
+    from rlocs_core.importers.layout import METADATA
+
     out = import_dataset(args.dataset, args.src, args.out, args, copy=args.copy,
                          show_progress=not args.quiet)
-    metadata = json.loads((out / METADATA).read_text())
-    print(summary(metadata, out))
+    print(summary(json.loads((out / METADATA).read_text()), out / METADATA))
 
 
-def summary(metadata: dict[str, Any], out: Path) -> str:
-    """One or two lines on what was written."""
+def summary(metadata: dict[str, Any], metadata_path: Path) -> str:
+    """One or two lines on what was written (``metadata``, read from ``metadata_path``)."""
+    out = metadata_path.parent
     kind = metadata["kind"]
     if kind == "localization":
         line = (f"{metadata['dataset']}: {metadata['num_mapping']} mapping and "
@@ -58,7 +61,7 @@ def summary(metadata: dict[str, Any], out: Path) -> str:
             line += f", ground truth in {out / metadata['ground_truth']}"
         skipped = [v for k, v in metadata.items() if k.startswith("skipped")]
         if any(skipped):
-            line += f"\nskipped {sum(map(len, skipped))} images (listed in {out / METADATA})"
+            line += f"\nskipped {sum(map(len, skipped))} images (listed in {metadata_path})"
         return line
     if kind == "segmentation":
         counts = ", ".join(f"{n} {split}" for split, n in metadata["splits"].items())

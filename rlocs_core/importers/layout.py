@@ -28,9 +28,9 @@ from rlocs_core import __version__
 from rlocs_core.errors import InputError
 from rlocs_core.execution.outputs import atomic_directory, check_output_directory, write_json
 from rlocs_core.geometry import Camera, Pose
-from rlocs_core.importers import METADATA
 from rlocs_core.io.sessions import IMAGES_DIR, RecordKey, trajectories_to_kapture
 
+METADATA = "rlocs_dataset.json"
 GROUND_TRUTH = Path("ground_truth") / "trajectories.txt"
 LAYOUT_VERSION = 1
 LTVL_SITE = "https://www.visuallocalization.net"

@@ -24,8 +24,7 @@ from typing import Any
 from rlocs_core import __version__
 from rlocs_core.errors import InputError
 from rlocs_core.execution.outputs import atomic_directory, write_json, write_text
-from rlocs_core.importers import METADATA
-from rlocs_core.importers.layout import transfer_files
+from rlocs_core.importers.layout import METADATA, transfer_files
 from rlocs_core.importers.sources import require_dir, require_file
 
 EXTENSION = ".jpg"

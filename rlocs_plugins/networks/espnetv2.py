@@ -12,7 +12,6 @@ from torch import nn
 
 from rlocs_core.errors import InputError
 from rlocs_core.registry.weights import load_checkpoint, load_state_dict_strictly
-from rlocs_plugins.espnetv2 import ESPNETV2_CLASSES, STRIDE
 
 # EdgeNets' espnetv2_config: channels per level for each scale s, blocks per level, the
 # receptive-field limit of each level's EESP branches and their number.
@@ -140,7 +139,8 @@ class DownSampler(nn.Module):
         while image.shape[-2:] != pooled.shape[-2:]:
             if image.shape[-2] <= pooled.shape[-2]:
                 raise ValueError(f"input {tuple(image.shape[-2:])} does not pool to "
-                                 f"{tuple(pooled.shape[-2:])}: sides must divide by {STRIDE}")
+                                 f"{tuple(pooled.shape[-2:])}: each side must halve evenly at "
+                                 "every stride-2 stage")
             image = F.avg_pool2d(image, kernel_size=3, padding=1, stride=2)
         return self.act(output + self.inp_reinf(image))
 
@@ -245,7 +245,8 @@ class ESPNetv2Segmentation(nn.Module):
     then three decoding steps (upsample x2, add the projected encoder feature, BN-PReLU,
     pyramid pooling) and class scores at the input's size."""
 
-    def __init__(self, scale: float, classes: int = len(ESPNETV2_CLASSES)) -> None:
+    # 20 classes: EdgeNets' Cityscapes list, the 19 train classes and background
+    def __init__(self, scale: float, classes: int = 20) -> None:
         super().__init__()
         if scale not in _CHANNELS:
             raise ValueError(f"ESPNetv2 scale {scale} is not one of {sorted(_CHANNELS)}")

@@ -1,21 +1,12 @@
-"""NetVLAD's network and checkpoint loading (rlocs_plugins/netvlad.py is the plugin),
+"""NetVLAD's network (rlocs_plugins/netvlad.py is the plugin and loads the checkpoints),
 imported only when the plugin is built: the plugin module stays light for the registry."""
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any
-
-import numpy as np
 import torch
 import torch.nn.functional as F
-from numpy._core.multiarray import scalar
 from torch import nn
 from torchvision.models.vgg import cfgs, make_layers
-
-from rlocs_core.errors import InputError
-from rlocs_core.registry.weights import load_checkpoint, load_state_dict_strictly
-from rlocs_plugins.netvlad import PUBLISHED
 
 ENCODER_DIM = 512
 
@@ -59,39 +50,3 @@ class NetVLADNet(nn.Module):
         if whiten and hasattr(self, "WPCA"):
             vlad = F.normalize(self.WPCA(vlad[:, :, None, None]), p=2, dim=1)
         return vlad
-
-
-def netvlad_state_dict(checkpoint: Any, path: Path) -> dict[str, torch.Tensor]:
-    """The network's tensors from a checkpoint (``{"state_dict": ...}`` or a bare state dict),
-    ``module.`` of ``nn.DataParallel`` removed."""
-    state = checkpoint.get("state_dict", checkpoint) if isinstance(checkpoint, dict) else None
-    if not isinstance(state, dict) or "pool.centroids" not in {
-            key.replace("module.", "") for key in state}:
-        raise InputError(f"weights file {path} is not a NetVLAD checkpoint: it has no "
-                         f"pool.centroids in its state_dict; give {PUBLISHED}")
-    return {key.replace("module.", ""): value for key, value in state.items()}
-
-
-def network_for(state: dict[str, torch.Tensor]) -> NetVLADNet:
-    """The architecture a state dict describes: K clusters, VLAD v2 bias, WPCA size."""
-    clusters = int(state["pool.centroids"].shape[0])
-    pca = state.get("WPCA.0.weight")
-    return NetVLADNet(clusters, vladv2="pool.conv.bias" in state,
-                      pca_dim=None if pca is None else int(pca.shape[0]))
-
-
-def load_netvlad(path: Path) -> NetVLADNet:
-    """The network of a checkpoint file, every key and shape checked."""
-    # Both repositories store recall figures as numpy scalars beside the tensors; numpy 1
-    # pickled them as numpy.core.multiarray.scalar, numpy 2 as numpy._core.multiarray.scalar.
-    with torch.serialization.safe_globals([(scalar, "numpy.core.multiarray.scalar"), scalar,
-                                           np.dtype, *_numpy_dtype_classes()]):
-        checkpoint = load_checkpoint(path)
-    state = netvlad_state_dict(checkpoint, path)
-    network = network_for(state)
-    load_state_dict_strictly(network, state, path)
-    return network
-
-
-def _numpy_dtype_classes() -> list[type]:
-    return [type(np.dtype(name)) for name in ("float64", "float32", "int64", "int32", "bool")]

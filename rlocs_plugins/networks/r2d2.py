@@ -1,27 +1,29 @@
-"""R2D2's networks, checkpoint loading and extraction (rlocs_plugins/r2d2.py is the
-plugin), imported only when the plugin is built: the plugin module stays light."""
+"""R2D2's networks and extraction (rlocs_plugins/r2d2.py is the plugin and loads the
+checkpoints), imported only when the plugin is built: the plugin module stays light."""
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple, Protocol
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from rlocs_core.errors import InputError
-from rlocs_core.registry.weights import (
-    load_checkpoint,
-    load_state_dict_strictly,
-    official_by_content,
-)
 from rlocs_plugins.learned import Detections
-from rlocs_plugins.r2d2 import R2D2_WEIGHTS
 
-if TYPE_CHECKING:
-    from rlocs_plugins.r2d2 import R2D2Params
+
+class Extraction(Protocol):
+    """What extraction reads of the plugin's params (``R2D2Params``)."""
+
+    top_k: int
+    min_size: int
+    scale_factor: float
+    reliability_threshold: float
+    repeatability_threshold: float
+
 
 # ImageNet statistics: naver's norm_RGB, which the checkpoints were trained with.
 _RGB_MEAN = (0.485, 0.456, 0.406)
@@ -126,25 +128,7 @@ def network_from_constructor(text: str, path: Path) -> R2D2Net:
     return R2D2Net(downsample=downsample, **arguments)
 
 
-def load_r2d2(path: Path) -> R2D2Net:
-    """naver's checkpoint format: a dict with ``net`` (constructor string) and ``state_dict``
-    (keys prefixed ``module.`` when saved from DataParallel)."""
-    # faster2d2_WASF_N16.pt keeps its training log, a defaultdict, which torch's safe
-    # unpickler cannot rebuild: naver's two files are unpickled in full only once their
-    # sha256 proves them the published bytes; any other file loads with weights_only=True.
-    trusted = official_by_content(path, R2D2_WEIGHTS) is not None
-    checkpoint = load_checkpoint(path, trusted=trusted)
-    if not isinstance(checkpoint, dict) or not {"net", "state_dict"} <= set(checkpoint):
-        raise InputError(f"weights file {path} is not an R2D2 checkpoint of naver/r2d2 (a "
-                         "dict with 'net' and 'state_dict')")
-    network = network_from_constructor(str(checkpoint["net"]), path)
-    state = {key.removeprefix("module."): value
-             for key, value in checkpoint["state_dict"].items()}
-    load_state_dict_strictly(network, state, path)
-    return network
-
-
-def detect(network: R2D2Net, images: torch.Tensor, params: R2D2Params) -> list[Detections]:
+def detect(network: R2D2Net, images: torch.Tensor, params: Extraction) -> list[Detections]:
     """R2D2's detections of a (B, 3, H, W) float batch, RGB in [0, 1], over a pyramid."""
     mean = torch.tensor(_RGB_MEAN, device=images.device).view(1, 3, 1, 1)
     std = torch.tensor(_RGB_STD, device=images.device).view(1, 3, 1, 1)
@@ -153,7 +137,7 @@ def detect(network: R2D2Net, images: torch.Tensor, params: R2D2Params) -> list[D
     return [_best(list(found), params.top_k) for found in zip(*per_level, strict=True)]
 
 
-def _pyramid(images: torch.Tensor, params: R2D2Params) -> list[torch.Tensor]:
+def _pyramid(images: torch.Tensor, params: Extraction) -> list[torch.Tensor]:
     """Levels from the input down by ``scale_factor`` while the longer side stays at
     least ``min_size``; like extract.py, each level is resized from the one before."""
     height, width = images.shape[-2:]
@@ -168,7 +152,7 @@ def _pyramid(images: torch.Tensor, params: R2D2Params) -> list[torch.Tensor]:
 
 
 def _detect_level(network: R2D2Net, level: torch.Tensor, full_size: torch.Size,
-                  params: R2D2Params) -> list[Detections]:
+                  params: Extraction) -> list[Detections]:
     descriptors, reliability, repeatability = network(level)
     p = params
     maxima = repeatability == F.max_pool2d(repeatability, 3, stride=1, padding=1)

@@ -3,7 +3,7 @@ imported only when the plugin is built: the plugin module stays light for the re
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import torch
 import torch.nn.functional as F
@@ -11,12 +11,18 @@ from torch import nn
 
 from rlocs_plugins.learned import Detections
 
-if TYPE_CHECKING:
-    from rlocs_plugins.superpoint import SuperPointParams
-
 CELL = 8
 # ITU-R 601 luma weights, those of OpenCV's RGB2GRAY with which the demo reads images.
 _LUMA = (0.299, 0.587, 0.114)
+
+
+class PostProcessing(Protocol):
+    """What detection reads of the plugin's params (``SuperPointParams``)."""
+
+    nms_radius: int
+    border: int
+    keypoint_threshold: float
+    max_keypoints: int
 
 
 class SuperPointNet(nn.Module):
@@ -51,7 +57,7 @@ class SuperPointNet(nn.Module):
         return heatmap, descriptors
 
 
-def detect(network: SuperPointNet, images: torch.Tensor, params: SuperPointParams
+def detect(network: SuperPointNet, images: torch.Tensor, params: PostProcessing
            ) -> list[Detections]:
     """SuperPoint's detections of a (B, 3, H, W) float batch, RGB in [0, 1]."""
     luma = torch.tensor(_LUMA, device=images.device).view(1, 3, 1, 1)
@@ -68,7 +74,7 @@ def detect(network: SuperPointNet, images: torch.Tensor, params: SuperPointParam
     return found
 
 
-def _peaks(heatmap: torch.Tensor, params: SuperPointParams) -> torch.Tensor:
+def _peaks(heatmap: torch.Tensor, params: PostProcessing) -> torch.Tensor:
     """Boolean (B, H, W): local maxima above the threshold, away from the border."""
     p = params
     window = 2 * p.nms_radius + 1
