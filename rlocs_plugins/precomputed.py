@@ -12,16 +12,16 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
-import kapture
-import kapture.io.csv as kcsv
-import kapture.io.features as kfeatures
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from rlocs_core.errors import InputError
 from rlocs_core.interfaces import GlobalDescriptor
+
+if TYPE_CHECKING:  # kapture is imported where files are read: the registry loads without it
+    import kapture.io.csv as kcsv
 
 GLOBAL_FEATURES_DIR = Path("reconstruction") / "global_features"
 CONFIG_FILE = "global_features.txt"
@@ -106,6 +106,9 @@ class PrecomputedGlobalDescriptor(GlobalDescriptor):
 
 
 def _index_root(root: Path, feature_type: str) -> RootIndex:
+    import kapture
+    import kapture.io.features as kfeatures
+
     if not root.is_dir():
         raise InputError(
             f"{PARAMS}.roots: {root} does not exist or is not a directory; give the kapture "
@@ -133,6 +136,8 @@ def _index_root(root: Path, feature_type: str) -> RootIndex:
 
 
 def _read_config(config_path: Path) -> kcsv.GlobalFeaturesConfig:
+    import kapture.io.csv as kcsv
+
     try:
         return kcsv.global_features_config_from_file(str(config_path))
     # kapture evaluates the dtype text and asserts the column count: a bad file raises any of
@@ -163,6 +168,8 @@ def _check_dimensions(index: list[RootIndex], expected: int | None) -> None:
 
 
 def _read_descriptor(entry: RootIndex, name: str) -> np.ndarray:
+    import kapture.io.features as kfeatures
+
     path = Path(kfeatures.get_global_features_fullpath(entry.feature_type, str(entry.root), name))
     expected_bytes = entry.dsize * entry.dtype.itemsize
     size = path.stat().st_size
