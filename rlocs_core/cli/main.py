@@ -14,7 +14,7 @@ from rlocs_core import __version__
 from rlocs_core.config.catalog import DEFAULT_RECIPE
 from rlocs_core.errors import RlocsError
 
-_WORKFLOWS = "rlocs_core.cli.workflows"
+_PIPELINE = "rlocs_core.cli.pipeline"
 
 
 def _deferred(module: str, function: str) -> Callable[[Any], Any]:
@@ -95,7 +95,7 @@ def _add_inspection_commands(add_command: Callable[..., argparse.ArgumentParser]
     plugins = add_command("plugins", help="list installed plugins",
                                   description="List every plugin found through entry points.")
     plugins.add_argument("--verbose", action="store_true", help="show each plugin's parameters")
-    plugins.set_defaults(handler=_deferred(_WORKFLOWS, "command_plugins"))
+    plugins.set_defaults(handler=_deferred("rlocs_core.cli.inspection", "command_plugins"))
 
     recipe = add_command("recipe", help="recipe tools")
     recipe_commands = recipe.add_subparsers(dest="recipe_command", required=True)
@@ -105,13 +105,13 @@ def _add_inspection_commands(add_command: Callable[..., argparse.ArgumentParser]
                     "in, extends: merged and plugin versions.",
     )
     _add_recipe_arguments(check)
-    check.set_defaults(handler=_deferred(_WORKFLOWS, "command_recipe_check"))
+    check.set_defaults(handler=_deferred("rlocs_core.cli.inspection", "command_recipe_check"))
     listing = recipe_commands.add_parser(
         "list", help="list the shipped recipes",
         description="Name and description of each recipe shipped with rlocs; give a name "
                     "where a recipe is asked for (e.g. --recipe default).",
     )
-    listing.set_defaults(handler=_deferred("rlocs_core.config.catalog", "command_recipe_list"))
+    listing.set_defaults(handler=_deferred("rlocs_core.cli.inspection", "command_recipe_list"))
 
 
 def _add_mapping_commands(add_command: Callable[..., argparse.ArgumentParser]) -> None:
@@ -125,7 +125,7 @@ def _add_mapping_commands(add_command: Callable[..., argparse.ArgumentParser]) -
     mapping.add_argument("--mapping", type=Path, required=True, help="kapture mapping session")
     mapping.add_argument("--out", type=Path, required=True, help="map directory to write")
     _add_cache_arguments(mapping)
-    mapping.set_defaults(handler=_deferred(_WORKFLOWS, "command_map"))
+    mapping.set_defaults(handler=_deferred(_PIPELINE, "command_map"))
 
     localize = add_command(
         "localize", help="localize a query session against a map",
@@ -137,7 +137,7 @@ def _add_mapping_commands(add_command: Callable[..., argparse.ArgumentParser]) -
     localize.add_argument("--map", type=Path, required=True, help="map directory")
     localize.add_argument("--query", type=Path, required=True, help="kapture query session")
     localize.add_argument("--out", type=Path, required=True, help="results directory to write")
-    localize.set_defaults(handler=_deferred(_WORKFLOWS, "command_localize"))
+    localize.set_defaults(handler=_deferred(_PIPELINE, "command_localize"))
 
 
 EVALUATION_KINDS = ("localization", "segmentation", "retrieval")
@@ -171,7 +171,8 @@ def _add_evaluate_localization(kinds: Any) -> None:
     evaluate.add_argument("--out", type=Path, default=None,
                           help="directory for evaluation.json and evaluation.csv")
     _add_thresholds_argument(evaluate)
-    evaluate.set_defaults(handler=_deferred(_WORKFLOWS, "command_evaluate"))
+    evaluate.set_defaults(handler=_deferred("rlocs_core.cli.evaluate_localization",
+                                            "command_evaluate"))
 
 
 def _add_evaluate_segmentation(kinds: Any) -> None:
@@ -240,7 +241,7 @@ def _add_run_command(add_command: Callable[..., argparse.ArgumentParser]) -> Non
     run.add_argument("--out", type=Path, required=True, help="output directory")
     _add_cache_arguments(run)
     _add_thresholds_argument(run)
-    run.set_defaults(handler=_deferred(_WORKFLOWS, "command_run"))
+    run.set_defaults(handler=_deferred(_PIPELINE, "command_run"))
 
 
 def _add_training_commands(add_command: Callable[..., argparse.ArgumentParser]) -> None:
@@ -400,7 +401,7 @@ def _add_demo_command(add_command: Callable[..., argparse.ArgumentParser]) -> No
                       help="a small street (320x240 pixels, 8 mapping images, 3 day and 3 "
                            "night queries): a quick check of an installation")
     _add_cache_arguments(demo)
-    demo.set_defaults(handler=_deferred(_WORKFLOWS, "command_demo"))
+    demo.set_defaults(handler=_deferred(_PIPELINE, "command_demo"))
 
 
 def _merge_recipe_arguments(parser: argparse.ArgumentParser, args: Any) -> None:

@@ -54,12 +54,3 @@ def describe(path: Path) -> str:
         if line.strip("# "):
             return line.strip("# ")
     return ""
-
-
-def command_recipe_list(args: Any) -> None:
-    """`rlocs recipe list`: name and description of each shipped recipe."""
-    recipes = shipped_recipes()
-    width = max((len(path.stem) for path in recipes), default=0)
-    print(f"recipes shipped in {SHIPPED_RECIPES_DIR} (give a name, e.g. --recipe default):")
-    for path in recipes:
-        print(f"  {path.stem.ljust(width)}  {describe(path)}")
