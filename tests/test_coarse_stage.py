@@ -11,7 +11,7 @@ from rlocs_core.localization.candidates import solve
 from rlocs_core.localization.clustering import cluster_candidates, rerank
 from rlocs_core.localization.coarse import coarse_pose
 from rlocs_core.localization.query import Query
-from rlocs_core.localization.records import Candidate, Correspondences
+from rlocs_core.localization.records import Candidate, Correspondences, Failure
 from rlocs_core.maps.scene_map import SceneMap
 from rlocs_core.registry.discovery import default_registry
 
@@ -90,10 +90,10 @@ def test_all_candidates_failing_is_reported_not_raised():
     query, scene_map, _ = _scene()
     few = _candidate("a", 0, np.arange(5), np.arange(5))
     outcome = coarse_pose(query, [few], CoarseSettings(), _solver(), scene_map)
-    assert outcome.fit is None and outcome.failure == "no_candidate_pose"
+    assert outcome.fit is None and outcome.failure is Failure.NO_CANDIDATE_POSE
     nothing = Candidate("b", 0, 0.5)
-    assert coarse_pose(query, [nothing], CoarseSettings(), _solver(), scene_map).failure == \
-        "no_matches"
+    assert coarse_pose(query, [nothing], CoarseSettings(), _solver(), scene_map).failure is \
+        Failure.NO_MATCHES
 
 
 def test_all_poses_noise_when_no_cluster_reaches_min_samples():
@@ -102,7 +102,7 @@ def test_all_poses_noise_when_no_cluster_reaches_min_samples():
     b = _candidate("b", 1, np.arange(40, 80), np.arange(40, 80) + n)
     settings = CoarseSettings(clustering=ClusteringSettings(min_samples=100))
     outcome = coarse_pose(query, [a, b], settings, _solver(), scene_map)
-    assert outcome.failure == "all_candidates_noise" and a.cluster == b.cluster == -1
+    assert outcome.failure is Failure.ALL_CANDIDATES_NOISE and a.cluster == b.cluster == -1
 
 
 def test_a_tie_goes_to_the_cluster_with_the_best_ranked_candidate():

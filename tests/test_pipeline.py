@@ -117,12 +117,13 @@ def test_the_map_is_a_kapture_that_kapture_itself_reads(small_map):
 
 
 def test_an_image_of_nothing_is_not_localized(small_map):
-    from rlocs_core.localization import Localizer
+    from rlocs_core.localization import Failure, Localizer
 
     localizer = Localizer(load_map(small_map), load_recipe(DEFAULT_RECIPE))
     blank = np.full((240, 320, 3), 90, np.uint8)
     result = localizer.localize("blank", blank, localizer.map.images[0].camera)
     assert not result.localized and result.num_correspondences == 0
+    assert result.failure is Failure.NO_MATCHES  # no keypoints: no candidate matches
     assert result.to_json()["qvec_wxyz"] is None
 
 

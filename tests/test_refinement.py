@@ -17,7 +17,13 @@ from rlocs_core.io.sessions import read_trajectories
 from rlocs_core.localization import Localizer
 from rlocs_core.localization.candidates import solve
 from rlocs_core.localization.query import Query
-from rlocs_core.localization.records import Correspondences, PoseFit, QueryResult, Uncertainty
+from rlocs_core.localization.records import (
+    Correspondences,
+    Failure,
+    PoseFit,
+    QueryResult,
+    Uncertainty,
+)
 from rlocs_core.localization.refinement import Refiner
 from rlocs_core.localization.session import QUERY_RECORDS, localize_session
 from rlocs_core.localization.uncertainty import pose_uncertainty
@@ -179,11 +185,14 @@ def test_queries_json_records_candidates_clusters_and_iterations(oc_runs, sessio
         assert record["seconds"]["refinement"] > 0
 
 
-def test_an_infinite_uncertainty_is_written_as_null():
+def test_an_infinite_uncertainty_is_written_as_null_and_the_failure_as_its_name():
     infinite = Uncertainty(float("inf"), float("inf"), float("inf"), 0)
-    result = QueryResult("q", None, "too_few_inliers", coarse_uncertainty=infinite,
+    result = QueryResult("q", None, Failure.TOO_FEW_INLIERS, coarse_uncertainty=infinite,
                          uncertainty=infinite)
-    text = json.dumps(result.to_json(), allow_nan=False)
+    record = result.to_json()
+    assert type(record["failure"]) is str and record["failure"] == "too_few_inliers"
+    text = json.dumps(record, allow_nan=False)
+    assert '"failure": "too_few_inliers"' in text
     assert json.loads(text)["uncertainty"] == {"position_m": None, "rotation_deg": None,
                                                "score": None, "num_subposes": 0}
 

@@ -15,7 +15,7 @@ import pytest
 
 from rlocs_core.geometry import Pose, position_error, rotation_error_deg
 from rlocs_core.io.sessions import SessionImage, read_session, read_trajectories
-from rlocs_core.localization import Candidate, Inliers, Localizer, QueryResult
+from rlocs_core.localization import Candidate, Failure, Inliers, Localizer, QueryResult
 from rlocs_core.localization.records import Iteration, Uncertainty
 from rlocs_core.maps.scene_map import RECIPE_SNAPSHOT, load_map
 from rlocs_core.registry.recipes import load_recipe
@@ -276,6 +276,7 @@ def test_openapi_documents_the_request_and_every_answer(client):
             "HealthResponse"} <= set(schemas)
     assert {"qvec_wxyz", "tvec", "center", "localized", "num_inliers", "retrieved", "seconds",
             "inliers", "inlier_points3d"} <= set(schemas["LocalizeResponse"]["properties"])
+    assert schemas["Failure"]["enum"] == [failure.value for failure in Failure]
     operation = schema["paths"]["/v1/localize"]["post"]
     body_ref = operation["requestBody"]["content"]["multipart/form-data"]["schema"]["$ref"]
     form = schemas[body_ref.rsplit("/", 1)[1]]

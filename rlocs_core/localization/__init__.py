@@ -7,7 +7,13 @@ One module per step: ``candidates`` (retrieval, per-candidate matching, FM-PnP),
 """
 
 from rlocs_core.localization.localizer import Localizer, check_map_compatible
-from rlocs_core.localization.records import Candidate, Correspondences, Inliers, QueryResult
+from rlocs_core.localization.records import (
+    Candidate,
+    Correspondences,
+    Failure,
+    Inliers,
+    QueryResult,
+)
 
-__all__ = ["Candidate", "Correspondences", "Inliers", "Localizer", "QueryResult",
+__all__ = ["Candidate", "Correspondences", "Failure", "Inliers", "Localizer", "QueryResult",
            "check_map_compatible"]

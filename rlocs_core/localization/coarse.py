@@ -10,14 +10,14 @@ from rlocs_core.interfaces import PoseSolver
 from rlocs_core.localization.candidates import solve, solve_candidates
 from rlocs_core.localization.clustering import cluster_candidates, rerank
 from rlocs_core.localization.query import Query
-from rlocs_core.localization.records import Candidate, Correspondences, PoseFit
+from rlocs_core.localization.records import Candidate, Correspondences, Failure, PoseFit
 from rlocs_core.maps.scene_map import SceneMap
 
 
 @dataclass
 class CoarseOutcome:
     fit: PoseFit | None
-    failure: str | None = None
+    failure: Failure | None = None
     winning_cluster: int | None = None
     reranked: list[str] = field(default_factory=list)
 
@@ -26,22 +26,22 @@ def coarse_pose(query: Query, candidates: list[Candidate], settings: CoarseSetti
                 solver: PoseSolver, scene_map: SceneMap) -> CoarseOutcome:
     """The coarse stage the recipe asks for; ``failure`` names why there is no pose."""
     if not any(len(c.correspondences) for c in candidates):
-        return CoarseOutcome(None, "no_matches")
+        return CoarseOutcome(None, Failure.NO_MATCHES)
     if settings.pose == "pooled":
         pooled = Correspondences.pooled([c.correspondences for c in candidates])
         fit = solve(solver, query, pooled, scene_map)
-        return CoarseOutcome(fit, None if fit else "no_pose")
+        return CoarseOutcome(fit, None if fit else Failure.NO_POSE)
     solve_candidates(candidates, solver, query, scene_map, settings.min_candidate_inliers)
     winner = cluster_candidates(candidates, settings.clustering)
     reranked = [c.name for c in rerank(candidates)] if settings.rerank else []
     if not any(c.verified for c in candidates):
-        return CoarseOutcome(None, "no_candidate_pose", reranked=reranked)
+        return CoarseOutcome(None, Failure.NO_CANDIDATE_POSE, reranked=reranked)
     if winner is None:
-        return CoarseOutcome(None, "all_candidates_noise", reranked=reranked)
+        return CoarseOutcome(None, Failure.ALL_CANDIDATES_NOISE, reranked=reranked)
     members = [c for c in candidates if c.cluster == winner]
     if len(members) == 1:
         fit = members[0].fit  # the final PnP would repeat the candidate's own
     else:
         fit = solve(solver, query, Correspondences.pooled([c.correspondences for c in members]),
                     scene_map)
-    return CoarseOutcome(fit, None if fit else "no_pose", winner, reranked)
+    return CoarseOutcome(fit, None if fit else Failure.NO_POSE, winner, reranked)

@@ -17,7 +17,7 @@ from rlocs_core.io.sessions import SessionImage
 from rlocs_core.localization.candidates import CandidateMatcher, retrieve
 from rlocs_core.localization.coarse import coarse_pose
 from rlocs_core.localization.query import Query
-from rlocs_core.localization.records import Inliers, PoseFit, QueryResult
+from rlocs_core.localization.records import Failure, Inliers, PoseFit, QueryResult
 from rlocs_core.localization.refinement import Refiner
 from rlocs_core.maps.scene_map import SceneMap
 from rlocs_core.point_attributes import SEMANTIC_LABEL
@@ -144,4 +144,4 @@ class Localizer:
             inliers = fit.inliers
             result.inliers = Inliers(query.points2d(inliers.keypoints), inliers.points)
         else:
-            result.failure = "too_few_inliers"
+            result.failure = Failure.TOO_FEW_INLIERS

@@ -3,11 +3,26 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
 
 from rlocs_core.geometry import Pose
+
+
+class Failure(StrEnum):
+    """Why a query is not localized (``failure`` in ``queries.json`` and in the service's
+    answers, written as the value): ``no_matches``, no candidate gave a 2D-3D match (an
+    image without keypoints neither); ``no_candidate_pose``, FM-PnP verified no candidate;
+    ``all_candidates_noise``, DBSCAN clustered none; ``no_pose``, the final PnP failed;
+    ``too_few_inliers``, the pose has fewer than ``min_inliers``."""
+
+    NO_MATCHES = "no_matches"
+    NO_CANDIDATE_POSE = "no_candidate_pose"
+    ALL_CANDIDATES_NOISE = "all_candidates_noise"
+    NO_POSE = "no_pose"
+    TOO_FEW_INLIERS = "too_few_inliers"
 
 
 @dataclass(frozen=True)
@@ -152,14 +167,12 @@ class Iteration:
 class QueryResult:
     """The answer for one query, with what a user needs to understand it.
 
-    ``failure`` says why a query is not localized: ``no_features``, ``no_matches``,
-    ``no_candidate_pose`` (no candidate verified), ``all_candidates_noise`` (DBSCAN
-    clustered none), ``no_pose`` (the final PnP failed) or ``too_few_inliers``.
+    ``failure`` says why a query is not localized (:class:`Failure`); None when it is.
     """
 
     name: str
     cam_from_world: Pose | None
-    failure: str | None = None
+    failure: Failure | None = None
     candidates: list[Candidate] = field(default_factory=list)
     reranked: list[str] = field(default_factory=list)
     winning_cluster: int | None = None
@@ -184,7 +197,7 @@ class QueryResult:
         return {
             "name": self.name,
             "localized": self.localized,
-            "failure": self.failure,
+            "failure": None if self.failure is None else self.failure.value,
             **pose_json(self.cam_from_world),
             "retrieved": self.retrieved,
             "reranked": self.reranked,

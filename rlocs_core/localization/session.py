@@ -36,7 +36,7 @@ from rlocs_core.io.sessions import (
     read_session,
     trajectories_to_kapture,
 )
-from rlocs_core.localization import Localizer, QueryResult
+from rlocs_core.localization import Failure, Localizer, QueryResult
 from rlocs_core.maps.scene_map import RECIPE_SNAPSHOT, load_map
 from rlocs_core.registry.digests import json_digest, source_digest
 from rlocs_core.registry.discovery import Registry, default_registry
@@ -79,8 +79,9 @@ class RecordedQuery:
         return self.cam_from_world is not None
 
     @property
-    def failure(self) -> str | None:
-        return self.record["failure"]
+    def failure(self) -> Failure | None:
+        failure = self.record["failure"]
+        return None if failure is None else Failure(failure)
 
     @property
     def seconds(self) -> dict[str, float]:

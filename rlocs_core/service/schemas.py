@@ -11,6 +11,8 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from rlocs_core.localization.records import Failure
+
 Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Quaternion = Annotated[list[float], Field(min_length=4, max_length=4)]
 
@@ -77,9 +79,7 @@ class LocalizeResponse(PoseFields):
 
     name: str = Field(description="the `name` form field")
     localized: bool
-    failure: str | None = Field(description="why not localized: no_features, no_matches, "
-                                "no_candidate_pose, all_candidates_noise, no_pose, "
-                                "too_few_inliers; null when localized")
+    failure: Failure | None = Field(description="why not localized; null when localized")
     retrieved: list[str] = Field(description="map images retrieved, best first")
     reranked: list[str] = Field(description="the retrieved images after spatial re-ranking")
     matches_per_candidate: dict[str, int]
