@@ -9,11 +9,12 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal, get_args
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
+from rlocs_core.errors import PluginError
 from rlocs_core.features import Features, Matches, PoseEstimate
 from rlocs_core.geometry import Camera, Pose
 
@@ -205,6 +206,10 @@ class FilterContext:
     iteration: int = 0
 
 
+# What an ObservationFilter's mask runs over: map points before matching, or 2D-3D matches.
+AppliesTo = Literal["points", "matches"]
+
+
 class ObservationFilter(Plugin):
     """Keeps the map points (``applies_to = "points"``) or the 2D-3D matches
     (``applies_to = "matches"``) that satisfy a constraint.
@@ -215,9 +220,18 @@ class ObservationFilter(Plugin):
     """
 
     kind = "observation_filter"
-    applies_to: ClassVar[str] = "matches"
+    applies_to: ClassVar[AppliesTo] = "matches"
     needs_pose: ClassVar[bool] = True
     required_attributes: ClassVar[tuple[str, ...]] = ()
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        # Checked when the class is defined: the localizer would silently never run a
+        # filter whose applies_to is neither value.
+        super().__init_subclass__(**kwargs)
+        if cls.applies_to not in get_args(AppliesTo):
+            raise PluginError(
+                f"observation filter {cls.__module__}.{cls.__qualname__}: applies_to must be "
+                f"{' or '.join(map(repr, get_args(AppliesTo)))}, got {cls.applies_to!r}")
 
     @abstractmethod
     def select(self, context: FilterContext) -> np.ndarray:

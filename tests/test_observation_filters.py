@@ -6,7 +6,7 @@ import pytest
 
 from rlocs_core.errors import PluginError
 from rlocs_core.geometry import Camera, Pose
-from rlocs_core.interfaces import FilterContext
+from rlocs_core.interfaces import FilterContext, ObservationFilter
 from rlocs_core.point_attributes import (
     CONE_APERTURE_DEG,
     IGNORE_LABEL,
@@ -16,7 +16,7 @@ from rlocs_core.point_attributes import (
     SEMANTIC_VOTE_SHARE,
 )
 from rlocs_core.registry.discovery import default_registry
-from rlocs_core.testing import check_observation_filter
+from rlocs_core.testing import ContractError, check_observation_filter
 
 CAMERA = Camera("PINHOLE", 640, 480, (500.0, 500.0, 320.0, 240.0))
 FILTERS = [info for info in default_registry().all() if info.kind == "observation_filter"]
@@ -261,3 +261,22 @@ def test_the_three_paper_filters_are_registered():
 @pytest.mark.parametrize("info", FILTERS, ids=lambda info: info.name)
 def test_each_registered_filter_meets_the_contract(info):
     check_observation_filter(info.cls())
+
+
+def test_a_filter_class_with_another_applies_to_is_refused_when_defined():
+    """Neither Module III nor IV would ever run it: filtering picks filters by this value."""
+    with pytest.raises(PluginError, match=r"\.Misspelt: applies_to must be 'points' or "
+                                          r"'matches', got 'point'"):
+        class Misspelt(ObservationFilter):
+            name = "misspelt"
+            applies_to = "point"
+
+            def select(self, context: FilterContext) -> np.ndarray:
+                return np.ones(len(context.points3d), bool)
+
+
+def test_the_contract_refuses_an_instance_with_another_applies_to():
+    plugin = make("reprojection")
+    plugin.applies_to = "everything"
+    with pytest.raises(ContractError, match="applies_to must be 'points' or 'matches'"):
+        check_observation_filter(plugin)

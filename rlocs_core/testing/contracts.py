@@ -7,7 +7,7 @@ A broken contract raises ``ContractError`` explicitly, so the checks hold under
 from __future__ import annotations
 
 import warnings
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -15,6 +15,7 @@ from scipy.spatial import cKDTree
 from rlocs_core.features import Features, Matches, PoseEstimate
 from rlocs_core.geometry import Camera, Pose, rotation_error_deg
 from rlocs_core.interfaces import (
+    AppliesTo,
     FilterContext,
     GlobalDescriptor,
     LocalFeature,
@@ -248,8 +249,9 @@ def filter_test_context(num: int = 200, seed: int = 0) -> FilterContext:
 
 def check_observation_filter(plugin: ObservationFilter) -> np.ndarray:
     """A boolean mask, one per row; an agreeing context keeps most rows; empty stays empty."""
-    _require(plugin.applies_to in ("points", "matches"),
-             f"applies_to must be 'points' or 'matches', got {plugin.applies_to!r}")
+    allowed = get_args(AppliesTo)
+    _require(plugin.applies_to in allowed,
+             f"applies_to must be {' or '.join(map(repr, allowed))}, got {plugin.applies_to!r}")
     context = filter_test_context()
     if plugin.applies_to == "points":
         context.keypoints = context.query_labels = None
