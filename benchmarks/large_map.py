@@ -33,7 +33,6 @@ from bench_common import PAPER_THRESHOLDS, pose_errors, write_results
 from rlocs_core.config.catalog import resolve_recipe_path
 from rlocs_core.evaluation.recall import evaluate
 from rlocs_core.io.sessions import read_session, read_trajectories
-from rlocs_core.localization.candidates import map_index
 from rlocs_core.localization.localizer import Localizer
 from rlocs_core.maps.scene_map import load_map
 from rlocs_core.registry.discovery import default_registry
@@ -83,7 +82,7 @@ def measure(map_root: Path, dataset: Path, mode: str, overrides: list[str]) -> d
     scene_map = load_map(map_root, features_in_memory=mode == "memory")
     recipe = load_recipe(resolve_recipe_path(Path(RECIPE)), overrides)
     localizer = Localizer(scene_map, recipe, default_registry())
-    map_index(scene_map)  # the retrieval index is part of being ready to answer
+    _ = localizer.retriever.index  # built on first use; part of being ready to answer
     load_seconds = time.perf_counter() - start
     rss_loaded = process.memory_info().rss / GIB
     seconds, poses, estimates, truth, names = [], {}, {}, {}, {}

@@ -145,3 +145,16 @@ def test_the_python_api_rejects_an_image_of_another_size_than_its_camera(small_s
     assert localizer.localize(image.name, pixels, image.camera).localized
     with pytest.raises(InputError, match=rf"{image.name} is 160x120 pixels.*320x240"):
         localizer.localize(image.name, pixels[::2, ::2], image.camera)
+
+
+def test_localizers_of_one_map_share_one_retrieval_index_only_for_it(small_map):
+    """The service's workers do, so that the map's descriptors are indexed once."""
+    scene_map, recipe = load_map(small_map), load_recipe(DEFAULT_RECIPE)
+    first = Localizer(scene_map, recipe)
+    second = Localizer(scene_map, recipe, retriever=first.retriever)
+    assert second.retriever.index is first.retriever.index
+    with pytest.raises(ValueError, match="another map or with other settings"):
+        Localizer(load_map(small_map), recipe, retriever=first.retriever)
+    with pytest.raises(ValueError, match="another map or with other settings"):
+        Localizer(scene_map, load_recipe(DEFAULT_RECIPE, ["retrieval.index=ivf"]),
+                  retriever=first.retriever)

@@ -1,15 +1,13 @@
 """rlocs_core.retrieval.search against numpy: exact top-k identical (ties by index), IVF recall."""
 
-import types
-
 import faiss
 import numpy as np
 import pytest
 
 from rlocs_core.config.settings import SearchSettings
 from rlocs_core.errors import InputError, RecipeError
-from rlocs_core.localization.candidates import map_index, retrieve
-from rlocs_core.maps.scene_map import MapImage
+from rlocs_core.localization.candidates import Retriever
+from rlocs_core.maps.scene_map import MapImage, SceneMap
 from rlocs_core.registry.recipes import load_recipe
 from rlocs_core.retrieval.pairs import retrieval_pairs, top_k
 from rlocs_core.retrieval.search import SearchIndex, default_nlist
@@ -105,25 +103,26 @@ def test_retrieval_pairs_and_top_k_match_the_numpy_definitions():
                                   numpy_top_k(descriptors[:3], descriptors, 5))
 
 
-def test_query_retrieval_reuses_the_maps_index():
+def test_query_retrieval_builds_the_maps_index_once():
     rng = np.random.default_rng(4)
-
-    # retrieve reads only the map's image names and global descriptors
-    scene_map = types.SimpleNamespace(
-        global_descriptors=unit(rng.normal(size=(25, 16))),
-        images=[MapImage(f"img{i}", f"k{i}", None, None) for i in range(25)])
-    query = scene_map.global_descriptors[7] + 0.01
-    candidates = retrieve(query, scene_map, 3)
+    descriptors = unit(rng.normal(size=(25, 16)))
+    images = [MapImage(f"img{i}", f"k{i}", None, None) for i in range(25)]
+    scene_map = SceneMap(images=images, features={}, global_descriptors=descriptors,
+                         points3d=np.zeros((0, 3)), colors=np.zeros((0, 3), np.uint8),
+                         point_ids={}, point_attributes={}, global_state={}, manifest={})
+    retriever = Retriever(scene_map, SearchSettings())
+    query = descriptors[7] + 0.01
+    candidates = retriever.retrieve(query, 3)
     assert candidates[0].name == "img7" and [c.rank for c in candidates] == [0, 1, 2]
-    expected = numpy_top_k(query[None], scene_map.global_descriptors, 3)[0]
+    expected = numpy_top_k(query[None], descriptors, 3)[0]
     assert [c.name for c in candidates] == [f"img{i}" for i in expected]
-    assert map_index(scene_map) is map_index(scene_map)
-    assert map_index(scene_map, SearchSettings(nprobe=3)) is not map_index(scene_map)
-    assert not map_index(scene_map).ivf
-    # without settings, the index follows the `retrieval:` of the recipe that built the map
-    scene_map.recipe_yaml = "name: x\nretrieval: {index: ivf}\n"
-    assert map_index(scene_map).ivf
-    assert retrieve(query, scene_map, 3)[0].name == "img7"
+    assert [c.similarity for c in candidates] == pytest.approx(descriptors[expected] @ query)
+    index = retriever.index
+    retriever.retrieve(query, 3)
+    assert retriever.index is index and not index.ivf and len(index) == 25
+    ivf = Retriever(scene_map, SearchSettings(index="ivf"))
+    assert ivf.index.ivf and ivf.index is not index
+    assert ivf.retrieve(query, 3)[0].name == "img7"
 
 
 def test_bad_input_is_named():

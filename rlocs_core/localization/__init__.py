@@ -6,6 +6,7 @@ One module per step: ``candidates`` (retrieval, per-candidate matching, FM-PnP),
 ``localizer``, which runs them in order. ``records`` holds the data they exchange.
 """
 
+from rlocs_core.localization.candidates import Retriever
 from rlocs_core.localization.localizer import Localizer, check_map_compatible
 from rlocs_core.localization.records import (
     Candidate,
@@ -16,4 +17,4 @@ from rlocs_core.localization.records import (
 )
 
 __all__ = ["Candidate", "Correspondences", "Failure", "Inliers", "Localizer", "QueryResult",
-           "check_map_compatible"]
+           "Retriever", "check_map_compatible"]

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import threading
+from functools import cached_property
 
 import numpy as np
-import yaml
 
 from rlocs_core.config.settings import SearchSettings
 from rlocs_core.features import Features
@@ -17,44 +16,32 @@ from rlocs_core.maps.scene_map import SceneMap
 from rlocs_core.retrieval.search import SearchIndex
 
 
-def retrieve(descriptor: np.ndarray, scene_map: SceneMap, k: int,
-             settings: SearchSettings | None = None) -> list[Candidate]:
-    """The k map images most similar to the query descriptor, best first.
+class Retriever:
+    """Module II: the map images whose global descriptors are most like the query's.
 
-    The map's search index (``rlocs_core.retrieval.search``) is built on the first query and reused,
-    with ``settings`` or else the ``retrieval:`` section of the recipe that built the map.
-    Ties are broken by map order, so retrieval is reproducible.
+    The search index over the map's descriptors (``rlocs_core.retrieval.search``) is built on
+    the first query and kept here: an index copies the vectors, so building one per query
+    would dominate retrieval. One is built per retriever, i.e. per ``Localizer``.
     """
-    scores, indices = map_index(scene_map, settings).search(descriptor, k)
-    return [Candidate(scene_map.images[i].name, rank, float(score))
-            for rank, (i, score) in enumerate(zip(indices[0], scores[0], strict=True)) if i >= 0]
 
+    def __init__(self, scene_map: SceneMap, settings: SearchSettings) -> None:
+        self.map = scene_map
+        self.settings = settings
 
-def map_search_settings(scene_map: SceneMap) -> SearchSettings:
-    """The ``retrieval:`` settings of the recipe that built the map (MAP/rlocs/recipe.yaml);
-    the defaults for a map built before the section existed."""
-    snapshot = yaml.safe_load(getattr(scene_map, "recipe_yaml", "") or "") or {}
-    return SearchSettings.model_validate(snapshot.get("retrieval") or {})
+    @cached_property
+    def index(self) -> SearchIndex:
+        # Threads sharing a localizer may ask at once: Python 3.11's cached_property builds
+        # under a lock; without it (3.12 on) two would be built and one kept, which is
+        # harmless, as both are the same index.
+        return SearchIndex(self.map.global_descriptors, self.settings)
 
-
-_INDEXES: list[tuple[np.ndarray, SearchSettings, SearchIndex]] = []
-_INDEXES_LOCK = threading.Lock()
-_INDEXES_KEPT = 4  # maps a process queries in turn (benchmarks) keep theirs
-
-
-def map_index(scene_map: SceneMap, settings: SearchSettings | None = None) -> SearchIndex:
-    """The search index over the map's global descriptors, built once per map and settings
-    (an index copies the vectors, so building one per query would dominate retrieval)."""
-    settings = settings or map_search_settings(scene_map)
-    database = scene_map.global_descriptors
-    with _INDEXES_LOCK:
-        for held, built_with, index in _INDEXES:
-            if held is database and built_with == settings:
-                return index
-        index = SearchIndex(database, settings)
-        _INDEXES.insert(0, (database, settings, index))
-        del _INDEXES[_INDEXES_KEPT:]
-        return index
+    def retrieve(self, descriptor: np.ndarray, k: int) -> list[Candidate]:
+        """The k map images most similar to the query descriptor, best first; ties are
+        broken by map order, so retrieval is reproducible."""
+        scores, indices = self.index.search(descriptor, k)
+        return [Candidate(self.map.images[i].name, rank, float(score))
+                for rank, (i, score) in enumerate(zip(indices[0], scores[0], strict=True))
+                if i >= 0]
 
 
 class CandidateMatcher:

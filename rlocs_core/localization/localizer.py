@@ -14,7 +14,7 @@ from rlocs_core.errors import InputError
 from rlocs_core.geometry import Camera
 from rlocs_core.io.images import check_image_size, read_image
 from rlocs_core.io.sessions import SessionImage
-from rlocs_core.localization.candidates import CandidateMatcher, retrieve
+from rlocs_core.localization.candidates import CandidateMatcher, Retriever
 from rlocs_core.localization.coarse import coarse_pose
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Failure, Inliers, PoseFit, QueryResult
@@ -63,15 +63,23 @@ def _check_filter(scene_map: SceneMap, components: Components, where: str,
 
 
 class Localizer:
-    """Localizes query images against one map with one recipe's components."""
+    """Localizes query images against one map with one recipe's components.
 
-    def __init__(self, scene_map: SceneMap, recipe: Recipe, registry: Registry | None = None):
+    ``retriever``: one shared by the localizers of one map and ``retrieval:`` section (the
+    service's workers), so that they hold one retrieval index; by default the localizer's own.
+    """
+
+    def __init__(self, scene_map: SceneMap, recipe: Recipe, registry: Registry | None = None,
+                 retriever: Retriever | None = None):
+        if retriever is not None and (retriever.map is not scene_map
+                                      or retriever.settings != recipe.retrieval):
+            raise ValueError("the retriever searches another map or with other settings")
         self.map = scene_map
         self.settings = recipe.localization
-        self.search_settings = recipe.retrieval
         self.components = Components.from_recipe(recipe, registry)
         check_map_compatible(scene_map, self.components)
         self.components.global_descriptor.load_state(scene_map.global_state)
+        self.retriever = retriever or Retriever(scene_map, recipe.retrieval)
         self.candidate_matcher = CandidateMatcher(scene_map, self.components.matcher,
                                                   self.settings.match_triangulated_only)
         self.refiner = (Refiner(scene_map, self.settings.refinement,
@@ -105,8 +113,8 @@ class Localizer:
         query = timed("extraction", lambda: self._query(name, pixels, camera, timed))
         descriptor = timed("retrieval", lambda: self.components.global_descriptor.describe_named(
             name, pixels))
-        candidates = timed("retrieval", lambda: retrieve(
-            descriptor, self.map, self.settings.retrieval_top_k, self.search_settings))
+        candidates = timed("retrieval", lambda: self.retriever.retrieve(
+            descriptor, self.settings.retrieval_top_k))
         for candidate in candidates:
             timed("matching", lambda c=candidate: self.candidate_matcher.match(
                 query, c, self.components.observation_filters))

@@ -1,7 +1,7 @@
 """Nearest neighbours of global descriptors by inner product, with faiss.
 
 One index serves mapping pairs (``retrieval.retrieval_pairs``) and query retrieval
-(``localization.candidates.retrieve``). Exact search is ``IndexFlatIP``; above a size
+(``localization.candidates.Retriever``). Exact search is ``IndexFlatIP``; above a size
 threshold (recipe ``retrieval:``) an ``IndexIVFFlat`` probes ``nprobe`` of ``nlist`` inverted
 lists. Results are ordered exactly as a stable numpy argsort of the scores would order
 them: by descending score, ties by ascending database index.

@@ -9,7 +9,7 @@ from typing import Any
 
 from rlocs_core.config.recipe import SNAPSHOT_VERSIONS_KEY, Recipe
 from rlocs_core.geometry import CAMERA_MODEL_NUM_PARAMS
-from rlocs_core.localization import Localizer
+from rlocs_core.localization import Localizer, Retriever
 from rlocs_core.maps.scene_map import SceneMap, load_map
 from rlocs_core.registry.discovery import Registry, default_registry
 from rlocs_core.registry.recipes import recipe_snapshot
@@ -35,7 +35,8 @@ def load_service(map_dir: Path, recipe: Recipe, settings: ServiceSettings,
     the recipe are raised here, before anything is served."""
     registry = registry or default_registry()
     scene_map = load_map(Path(map_dir))
-    pool = LocalizerPool(lambda: localizer_class(scene_map, recipe, registry),
+    retriever = Retriever(scene_map, recipe.retrieval)  # one retrieval index for all workers
+    pool = LocalizerPool(lambda: localizer_class(scene_map, recipe, registry, retriever),
                          settings.workers, settings.queue_limit)
     return Service(settings, pool, describe_map(Path(map_dir), scene_map,
                                                 recipe_snapshot(recipe, registry)))

@@ -3,8 +3,8 @@
 Why one localizer per worker: the plugin contract (docs/writing-a-plugin.md) does not ask
 plugins to be thread-safe, and the built-in ones hold library objects (OpenCV's SIFT, torch
 networks) whose concurrent use is not documented as safe. The map is loaded once and shared
-read-only: the localizers only read it. What each localizer adds is its own index of the map's
-descriptors, roughly the size of the map's point descriptors.
+read-only: the localizers only read it, and share its retrieval index. What each localizer
+adds is its own index of the map's point descriptors, roughly their size.
 
 Admission: at most ``workers + queue_limit`` localize requests are in the service at once,
 counted from the moment their headers arrive (before the body is read) until the answer is
