@@ -36,7 +36,7 @@ THRESHOLDS_PX = (1.0, 3.0, 5.0)
 IMAGE_SIZE = 768
 
 
-@dataclass
+@dataclass(eq=False)
 class WarpedPair:
     name: str
     image: np.ndarray

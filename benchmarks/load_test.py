@@ -58,7 +58,7 @@ EXPECTED = {"good": 200, "not_an_image": 415, "truncated_jpeg": 422, "oversize":
             "nan_intrinsics": 422}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Case:
     """One upload: the multipart fields, what kind it is, the true pose of a good one."""
 

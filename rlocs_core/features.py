@@ -20,7 +20,7 @@ class DescriptorMetric(StrEnum):
     L2 = "l2"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Features:
     """Local features of one image.
 
@@ -64,7 +64,7 @@ class Features:
         return replace(self, image_size=(int(width), int(height)))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Matches:
     """Correspondences between two feature sets: index pairs (M, 2) int64 and scores (M,)."""
 
@@ -87,7 +87,7 @@ class Matches:
         return cls(np.zeros((0, 2), np.int64), np.zeros((0,), np.float32))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PoseEstimate:
     """A solver's answer: the pose and which of the given 2D-3D matches support it."""
 

@@ -80,7 +80,7 @@ class Camera:
         return self.to_pycolmap().img_from_cam(np.asarray(points_cam, dtype=np.float64))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Pose:
     """A rigid transform ``cam_from_world``: x_cam = rotation @ x_world + translation."""
 

@@ -186,7 +186,7 @@ class PoseSolver(Plugin):
         return None if estimate is None else estimate.cam_from_world
 
 
-@dataclass
+@dataclass(eq=False)
 class FilterContext:
     """What an observation filter may look at for one query.
 

@@ -40,7 +40,7 @@ class LearnedFeatureParams(TorchPluginParams):
     )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Detections:
     """One image's network output: keypoints (N, 2) in network pixels, scores (N,),
     descriptors (N, D), all on any device."""

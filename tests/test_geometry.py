@@ -58,3 +58,12 @@ def test_unsupported_camera_model_is_named():
         Camera("FISHEYE", 10, 10, (1.0,))
     with pytest.raises(InputError, match="takes 4 parameters"):
         Camera("PINHOLE", 10, 10, (1.0, 2.0))
+
+
+def test_poses_compare_by_identity_and_never_raise():
+    """The generated ``==`` compared the arrays and raised ("truth value of an array is
+    ambiguous"); poses are compared by identity, and by their errors where it matters."""
+    rotation = np.eye(3)
+    first, second = Pose(rotation, np.zeros(3)), Pose(rotation, np.zeros(3))
+    assert (first == second) is False and first != Pose(rotation, np.ones(3))
+    assert first == first and len({first, second}) == 2  # hashed by identity too

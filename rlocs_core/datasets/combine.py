@@ -89,7 +89,7 @@ def offset_pose(pose: Pose, offset: np.ndarray) -> Pose:
     return Pose(pose.rotation, pose.translation - pose.rotation @ np.asarray(offset, float))
 
 
-@dataclass
+@dataclass(eq=False)
 class _SessionBuilder:
     """Accumulates one kapture session; timestamps come from a counter shared by all sessions."""
 

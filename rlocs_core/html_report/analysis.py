@@ -32,7 +32,7 @@ def record_pose(record: dict[str, Any]) -> Pose | None:
     return Pose.from_quaternion(np.asarray(record["qvec_wxyz"]), np.asarray(record["tvec"]))
 
 
-@dataclass
+@dataclass(eq=False)
 class MapView:
     """A map's points, its mapping images' cameras and poses, and each image's tracks."""
 
@@ -93,7 +93,7 @@ def visible_share(points: np.ndarray, camera: Camera, pose: Pose) -> float:
     return float(inside.sum()) / len(points)
 
 
-@dataclass
+@dataclass(eq=False)
 class RunAnalysis:
     """An entry with its evaluation (when the truth is known) and its map (when found)."""
 

@@ -36,7 +36,7 @@ LAYOUT_VERSION = 1
 LTVL_SITE = "https://www.visuallocalization.net"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ImportedImage:
     """One image to import: its record name, the file it comes from, intrinsics, pose."""
 
@@ -46,7 +46,7 @@ class ImportedImage:
     pose: Pose | None = None  # cam_from_world; None where unknown or hidden
 
 
-@dataclass
+@dataclass(eq=False)
 class LocalizationDataset:
     """A mapping session with poses and a query session, ready to be written."""
 

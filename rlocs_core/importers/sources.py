@@ -83,7 +83,7 @@ def read_intrinsics_list(path: Path) -> dict[str, Camera]:
     return cameras
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class NvmCamera:
     """One camera of an NVM model: ``name f qw qx qy qz cx cy cz k 0``."""
 

@@ -35,7 +35,7 @@ class SessionImage:
     camera: Camera
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Session:
     """A kapture session: its images in record order and, if known, their poses."""
 

@@ -14,7 +14,7 @@ from rlocs_core.localization.records import Candidate, Correspondences, Failure,
 from rlocs_core.maps.scene_map import SceneMap
 
 
-@dataclass
+@dataclass(eq=False)
 class CoarseOutcome:
     fit: PoseFit | None
     failure: Failure | None = None

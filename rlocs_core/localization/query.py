@@ -10,7 +10,7 @@ from rlocs_core.features import Features
 from rlocs_core.geometry import Camera
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Query:
     """One query image reduced to what matching and pose solving need.
 

@@ -25,7 +25,7 @@ class Failure(StrEnum):
     TOO_FEW_INLIERS = "too_few_inliers"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Correspondences:
     """2D-3D matches: query keypoint ``keypoints[i]`` sees map point ``points[i]``."""
 
@@ -53,7 +53,7 @@ class Correspondences:
         return cls(pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64))
 
 
-@dataclass
+@dataclass(eq=False)
 class PoseFit:
     """A PoseSolver's answer on given correspondences, kept with them."""
 
@@ -70,7 +70,7 @@ class PoseFit:
         return self.correspondences.subset(self.inlier_mask)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Inliers:
     """The returned pose's inliers: query pixels (N, 2), COLMAP convention, and the ids of
     the map points (N,) they see (rows of the map's points3d)."""
@@ -84,7 +84,7 @@ class Inliers:
                 "point_ids": self.point_ids.astype(int).tolist()}
 
 
-@dataclass
+@dataclass(eq=False)
 class Candidate:
     """One retrieved map image and what FM-PnP made of it (Module III)."""
 
@@ -163,7 +163,7 @@ class Iteration:
         }
 
 
-@dataclass
+@dataclass(eq=False)
 class QueryResult:
     """The answer for one query, with what a user needs to understand it.
 

@@ -25,7 +25,7 @@ from rlocs_core.localization.uncertainty import pose_uncertainty
 from rlocs_core.maps.scene_map import SceneMap
 
 
-@dataclass
+@dataclass(eq=False)
 class RefinementOutcome:
     fit: PoseFit
     start_uncertainty: Uncertainty

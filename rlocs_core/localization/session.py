@@ -62,7 +62,7 @@ def localization_recipe(map_dir: Path, recipe: Path | None,
     return load_recipe(snapshot, overrides)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RecordedQuery:
     """A query finished by an earlier, interrupted run: its ``queries.json`` record and its
     pose, exactly as they were computed (the timings too)."""
@@ -91,7 +91,7 @@ class RecordedQuery:
         return self.record
 
 
-@dataclass
+@dataclass(eq=False)
 class LocalizationRun:
     """``results`` in session order: a ``QueryResult`` for each query localized by this
     call, a ``RecordedQuery`` for each one taken from the journal of an interrupted run."""

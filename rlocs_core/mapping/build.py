@@ -165,7 +165,7 @@ def _image_pairs(
     return pose_proximity_pairs(poses, pairs_config.top_k)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _PosedImage:
     """What verifying a pair needs of one image: its features, camera and known pose."""
 
@@ -174,7 +174,7 @@ class _PosedImage:
     pose: Pose
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _PosedPair:
     first: _PosedImage
     second: _PosedImage

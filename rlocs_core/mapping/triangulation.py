@@ -15,7 +15,7 @@ from rlocs_core.features import Features, Matches
 from rlocs_core.geometry import Camera, Pose
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class TriangulationInput:
     """The mapping images (in order), their keypoints, and verified matches between pairs."""
 
@@ -27,7 +27,7 @@ class TriangulationInput:
     image_dir: Path
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class TriangulatedPoints:
     """3D points with colour, mean reprojection error and, per image, keypoint -> point."""
 

@@ -51,7 +51,7 @@ FILES_KEY = "files"
 T = TypeVar("T")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MapImage:
     """A mapping image: name, record key, intrinsics and known pose."""
 
@@ -61,7 +61,7 @@ class MapImage:
     cam_from_world: Pose
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Tracks:
     """Every track element of a map's points, image-major: by image, then keypoint index.
 
@@ -89,7 +89,7 @@ class Tracks:
         return len(self.point)
 
 
-@dataclass
+@dataclass(eq=False)
 class SceneMap:
     """Everything localization needs; nothing here refers to the mapping images' pixels.
 

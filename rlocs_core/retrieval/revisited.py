@@ -41,7 +41,7 @@ GROUND_TRUTH_LISTS = ("easy", "hard", "junk")
 Rankings = np.ndarray | list[np.ndarray]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RevisitedGroundTruth:
     """A ``gnd_*.pkl`` file: database and query image names, and per query the indices
     (into ``imlist``) of its easy, hard and junk images and its query box."""
@@ -52,7 +52,7 @@ class RevisitedGroundTruth:
     name: str = ""
 
 
-@dataclass
+@dataclass(eq=False)
 class ProtocolResult:
     """One protocol over all queries: means in percent, per-query values (NaN: no positives)."""
 

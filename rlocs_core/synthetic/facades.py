@@ -22,7 +22,7 @@ SIDE_DENSITY = 40.0
 _SHUTTERS = ((0.2, 0.41, 0.3), (0.3, 0.36, 0.56), (0.56, 0.36, 0.2), (0.76, 0.73, 0.6))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FacadeStyle:
     """Per-building architectural choices, shared by all faces of a building."""
 

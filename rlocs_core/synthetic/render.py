@@ -32,7 +32,7 @@ _DAY_EXPOSURE = 1.15
 _REMAP_ROW = 1024
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RenderResult:
     """One rendered view.
 
@@ -49,7 +49,7 @@ class RenderResult:
     emission: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Hits:
     depth: np.ndarray  # (H, W) float32, inf where nothing was hit
     index: np.ndarray  # (H, W) int32 quad index, -1 for sky

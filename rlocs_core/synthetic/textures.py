@@ -62,7 +62,7 @@ class Texture:
         return self.levels[0].shape[1]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Sky:
     """Analytic sky: a zenith-to-horizon gradient with soft clouds on a plane 1 km up.
 

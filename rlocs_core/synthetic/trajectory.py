@@ -41,7 +41,7 @@ def camera_pose(centre: np.ndarray, yaw: float, pitch: float, roll: float = 0.0)
     return Pose(rotation, -rotation @ np.asarray(centre, dtype=np.float64))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Leg:
     lane_y: float
     heading: float

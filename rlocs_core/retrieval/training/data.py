@@ -33,7 +33,7 @@ PLAIN_HEADER = ["path", "landmark_id"]
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class TrainingSet:
     """Image paths with class indices; ``landmarks[i]`` is the landmark id of class i."""
 
