@@ -21,7 +21,8 @@ class Retriever:
 
     The search index over the map's descriptors (``rlocs_core.retrieval.search``) is built on
     the first query and kept here: an index copies the vectors, so building one per query
-    would dominate retrieval. One is built per retriever, i.e. per ``Localizer``.
+    would dominate retrieval. Each ``Localizer`` has its own retriever, unless localizers
+    of one map share one (the service's workers).
     """
 
     def __init__(self, scene_map: SceneMap, settings: SearchSettings) -> None:
