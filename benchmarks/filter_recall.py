@@ -25,7 +25,8 @@ from rlocs_core.localization.filtering import in_view, select_points
 from rlocs_core.localization.knn import knn_match
 from rlocs_core.localization.query import Query
 from rlocs_core.mapping import build_map
-from rlocs_core.maps.scene_map import SceneMap, load_map
+from rlocs_core.maps.scene_map import SceneMap
+from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.components import Components
 from rlocs_core.registry.discovery import default_registry
 from rlocs_core.segmentation.labels import sample_labels

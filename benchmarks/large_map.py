@@ -34,7 +34,7 @@ from rlocs_core.config.catalog import resolve_recipe_path
 from rlocs_core.evaluation.recall import evaluate
 from rlocs_core.io.sessions import read_session, read_trajectories
 from rlocs_core.localization.localizer import Localizer
-from rlocs_core.maps.scene_map import load_map
+from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.discovery import default_registry
 from rlocs_core.registry.recipes import load_recipe
 

@@ -12,7 +12,7 @@ import yaml
 from rlocs_core.cli.main import main
 from rlocs_core.execution.outputs import MARKER
 from rlocs_core.io.sessions import read_trajectories, trajectories_to_kapture
-from rlocs_core.maps.scene_map import load_map
+from rlocs_core.maps.storage import load_map
 
 from .conftest import DEFAULT_RECIPE
 

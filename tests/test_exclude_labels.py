@@ -6,7 +6,7 @@ import pytest
 
 from rlocs_core.errors import RecipeError
 from rlocs_core.mapping import build_map
-from rlocs_core.maps.scene_map import load_map
+from rlocs_core.maps.storage import load_map
 from rlocs_core.point_attributes import SEMANTIC_LABEL, TRACK_LENGTH
 from rlocs_core.registry.recipes import load_recipe
 from tests.conftest import REPO

@@ -11,7 +11,7 @@ from rlocs_core.features import Features
 from rlocs_core.io.sessions import read_session, read_session_image
 from rlocs_core.localization import Localizer
 from rlocs_core.mapping import build_map
-from rlocs_core.maps.scene_map import load_map
+from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.recipes import load_recipe
 from rlocs_core.testing import textured_image
 from rlocs_plugins.hybrid import HybridFeature, HybridFeatureLayout, HybridMatcher

@@ -10,7 +10,7 @@ import pytest
 from rlocs_core.errors import InputError, PluginError
 from rlocs_core.io.images import read_image
 from rlocs_core.mapping import build_map
-from rlocs_core.maps.scene_map import load_map
+from rlocs_core.maps.storage import load_map
 from rlocs_core.point_attributes import SEMANTIC_LABEL, SEMANTIC_VOTE_SHARE
 from rlocs_core.registry.discovery import default_registry
 from rlocs_core.registry.recipes import load_recipe

@@ -7,7 +7,7 @@ import pytest
 from rlocs_core.cli.main import main
 from rlocs_core.errors import InputError
 from rlocs_core.localization import Localizer
-from rlocs_core.maps.scene_map import load_map
+from rlocs_core.maps.storage import load_map
 from rlocs_core.point_attributes import IGNORE_LABEL, SEMANTIC_LABEL, SEMANTIC_VOTE_SHARE
 from rlocs_core.registry.recipes import load_recipe
 from tests.conftest import DEFAULT_RECIPE, REPO

@@ -11,7 +11,7 @@ from rlocs_core.io.sessions import read_session, read_trajectories
 from rlocs_core.localization.localizer import Localizer
 from rlocs_core.mapping import build_map
 from rlocs_core.maps.map_features import IMAGES_KEPT, MapFeatures
-from rlocs_core.maps.scene_map import TRACKS, load_map
+from rlocs_core.maps.storage import TRACKS, load_map
 from rlocs_core.registry.discovery import default_registry
 from rlocs_core.registry.recipes import load_recipe
 

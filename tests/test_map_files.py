@@ -9,7 +9,7 @@ import pytest
 
 from rlocs_core.errors import InputError
 from rlocs_core.execution.outputs import MARKER
-from rlocs_core.maps.scene_map import FILES_KEY, MANIFEST, RECIPE_SNAPSHOT, load_map
+from rlocs_core.maps.storage import FILES_KEY, MANIFEST, RECIPE_SNAPSHOT, load_map
 
 
 @pytest.fixture(scope="module")

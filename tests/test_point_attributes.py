@@ -9,7 +9,8 @@ from rlocs_core.mapping.observation_constraints import (
     semantic_votes,
     visibility_cones,
 )
-from rlocs_core.maps.scene_map import Tracks, load_map
+from rlocs_core.maps.scene_map import Tracks
+from rlocs_core.maps.storage import load_map, save_map
 from rlocs_core.point_attributes import (
     CONE_APERTURE_DEG,
     DESCRIPTOR_SOURCE,
@@ -131,7 +132,7 @@ def test_a_map_stores_every_attribute_and_round_trips(small_map, tmp_path):
               CONE_APERTURE_DEG: (num_points,), TRACK_LENGTH: (num_points,),
               REPROJECTION_ERROR_PX: (num_points,), DESCRIPTOR_SOURCE: (num_points, 2)}
     assert {k: v.shape for k, v in scene_map.point_attributes.items()} == shapes
-    scene_map.save(tmp_path / "copy")
+    save_map(scene_map, tmp_path / "copy")
     again = load_map(tmp_path / "copy")
     # File sizes are recorded per save (docs/robustness.md); the rest must round-trip.
     assert ({k: v for k, v in again.manifest.items() if k != "files"}

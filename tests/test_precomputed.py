@@ -231,7 +231,7 @@ def precomputed_map(small_scene, precomputed_scene) -> Path:
 
 
 def test_a_map_is_built_from_precomputed_descriptors(precomputed_scene, precomputed_map):
-    from rlocs_core.maps.scene_map import load_map
+    from rlocs_core.maps.storage import load_map
 
     exported = precomputed_scene[3]["mapping_export"]
     scene_map = load_map(precomputed_map)

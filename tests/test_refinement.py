@@ -27,7 +27,8 @@ from rlocs_core.localization.records import (
 from rlocs_core.localization.refinement import Refiner
 from rlocs_core.localization.session import QUERY_RECORDS, localize_session
 from rlocs_core.localization.uncertainty import pose_uncertainty
-from rlocs_core.maps.scene_map import MapImage, SceneMap, load_map
+from rlocs_core.maps.scene_map import MapImage, SceneMap
+from rlocs_core.maps.storage import load_map
 from rlocs_core.point_attributes import (
     CONE_APERTURE_DEG,
     DESCRIPTOR_SOURCE,

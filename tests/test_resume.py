@@ -32,7 +32,7 @@ from rlocs_core.localization.session import (
     TRAJECTORIES,
     localize_session,
 )
-from rlocs_core.maps.scene_map import FILES_KEY, MANIFEST, RECIPE_SNAPSHOT
+from rlocs_core.maps.storage import FILES_KEY, MANIFEST, RECIPE_SNAPSHOT
 from rlocs_core.registry.recipes import load_recipe
 
 SUMMARY_TIMINGS = ("seconds_per_query", "seconds_per_stage", "map_load_seconds")

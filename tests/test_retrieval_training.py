@@ -224,7 +224,7 @@ def test_trained_checkpoint_runs_end_to_end_with_whitening(trained, tmp_path, mo
     """`rlocs run retrieval-resnet-gem-whiten` on fountain-P11 with the tiny checkpoint found
     through $RLOCS_WEIGHTS; the whitening learned at mapping time comes back from the map."""
     from rlocs_core.io.sessions import read_session, read_session_image
-    from rlocs_core.maps.scene_map import GLOBAL_STATE, load_map
+    from rlocs_core.maps.storage import GLOBAL_STATE, load_map
     from rlocs_core.registry.recipes import load_recipe
     from rlocs_plugins.resnet_gem import ResNetGem
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rlocs_core.cli.main import main
-from rlocs_core.maps.scene_map import load_map
+from rlocs_core.maps.storage import load_map
 from rlocs_core.point_attributes import SEMANTIC_LABEL, SEMANTIC_VOTE_SHARE
 from rlocs_core.segmentation.labels import CITYSCAPES_GROUPS
 

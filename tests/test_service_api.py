@@ -17,7 +17,7 @@ from rlocs_core.geometry import Pose, position_error, rotation_error_deg
 from rlocs_core.io.sessions import SessionImage, read_session, read_trajectories
 from rlocs_core.localization import Candidate, Failure, Inliers, Localizer, QueryResult
 from rlocs_core.localization.records import Iteration, Uncertainty
-from rlocs_core.maps.scene_map import RECIPE_SNAPSHOT, load_map
+from rlocs_core.maps.storage import RECIPE_SNAPSHOT, load_map
 from rlocs_core.registry.recipes import load_recipe
 from rlocs_core.service.app import load_service
 from rlocs_core.service.schemas import (

@@ -37,7 +37,7 @@ from rlocs_core.io.sessions import (
     trajectories_to_kapture,
 )
 from rlocs_core.localization import Failure, Localizer, QueryResult
-from rlocs_core.maps.scene_map import RECIPE_SNAPSHOT, load_map
+from rlocs_core.maps.storage import RECIPE_SNAPSHOT, load_map
 from rlocs_core.registry.digests import json_digest, source_digest
 from rlocs_core.registry.discovery import Registry, default_registry
 from rlocs_core.registry.recipes import load_recipe, recipe_snapshot

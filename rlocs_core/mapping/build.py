@@ -39,6 +39,7 @@ from rlocs_core.mapping.triangulation import TriangulatedPoints, TriangulationIn
 from rlocs_core.mapping.two_view import epipolar_inliers
 from rlocs_core.maps.map_features import descriptors_at
 from rlocs_core.maps.scene_map import DESCRIPTOR_DTYPE_KEY, MapImage, SceneMap, Tracks
+from rlocs_core.maps.storage import save_map
 from rlocs_core.point_attributes import SEMANTIC_LABEL, TRACK_LENGTH
 from rlocs_core.registry.components import Components
 from rlocs_core.registry.discovery import Registry, default_registry
@@ -111,7 +112,7 @@ def build_map(
         recipe_yaml=snapshot_to_yaml(recipe_snapshot(recipe, registry)),
     )
     with atomic_directory(Path(out_dir), [mapping_dir]) as staging:
-        scene_map.save(staging)
+        save_map(scene_map, staging)
     return scene_map, _report(scene_map, len(index_pairs), seconds)
 
 

@@ -10,7 +10,8 @@ from typing import Any
 from rlocs_core.config.recipe import SNAPSHOT_VERSIONS_KEY, Recipe
 from rlocs_core.geometry import CAMERA_MODEL_NUM_PARAMS
 from rlocs_core.localization import Localizer, Retriever
-from rlocs_core.maps.scene_map import SceneMap, load_map
+from rlocs_core.maps.scene_map import SceneMap
+from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.discovery import Registry, default_registry
 from rlocs_core.registry.recipes import recipe_snapshot
 from rlocs_core.service.pool import LocalizerPool

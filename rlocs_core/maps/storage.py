@@ -1,0 +1,386 @@
+"""The map on disk: a kapture directory (sensors, records, trajectories and
+``reconstruction/`` keypoints, descriptors, global features, points3d, observations) plus
+``rlocs/`` for what kapture has no slot for. See docs/data-formats.md.
+
+A map is data: reading one checks every file against the manifest and the others and never
+runs code (kapture's own config parser ``eval``s the type field; this one does not).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+import kapture
+import kapture.io.csv as kcsv
+import kapture.io.features as kfeatures
+import numpy as np
+
+from rlocs_core.errors import InputError
+from rlocs_core.execution.outputs import MARKER, write_json, write_text
+from rlocs_core.features import Features
+from rlocs_core.io.sessions import RECORDS_FILE, read_session, trajectories_to_kapture
+from rlocs_core.maps.map_features import (
+    DESCRIPTOR_DTYPES,
+    FeatureFiles,
+    MapFeatures,
+    feature_dimension,
+)
+from rlocs_core.maps.scene_map import MapImage, SceneMap
+from rlocs_core.point_attributes import TRACK_LENGTH
+
+# 2: cone_aperture_deg, semantic votes, descriptor_source; 3: tracks.npy, descriptor_dtype
+MAP_FORMAT_VERSION = 3
+MANIFEST = Path("rlocs") / "manifest.json"
+RECIPE_SNAPSHOT = Path("rlocs") / "recipe.yaml"
+GLOBAL_STATE = Path("rlocs") / "global_descriptor_state.npz"
+POINT_ATTRIBUTES = Path("rlocs") / "point_attributes.npz"
+KEYPOINT_SCORES = Path("rlocs") / "keypoint_scores.npz"
+# observations.txt as one binary array: kapture's parser builds a Python object per
+# observation, minutes and gigabytes for a city-scale map.
+TRACKS = Path("rlocs") / "tracks.npy"
+RECONSTRUCTION = Path("reconstruction")
+POINTS3D = RECONSTRUCTION / "points3d.txt"
+OBSERVATIONS = RECONSTRUCTION / "observations.txt"
+# The manifest's record of every other file's size in bytes.
+FILES_KEY = "files"
+T = TypeVar("T")
+
+
+def save_map(scene_map: SceneMap, root: Path) -> None:
+    """Write ``scene_map`` into the (empty) directory ``root``."""
+    root = Path(root)
+    (root / "rlocs").mkdir(parents=True, exist_ok=True)
+    _save_session(scene_map, root)
+    _save_features(scene_map, root)
+    _save_points(scene_map, root)
+    tracks = scene_map.tracks()
+    np.save(root / TRACKS, np.stack([tracks.point, tracks.image, tracks.keypoint], axis=1)
+            .astype(np.int32))
+    np.savez(root / GLOBAL_STATE, **scene_map.global_state)
+    np.savez(root / POINT_ATTRIBUTES, **scene_map.point_attributes)
+    write_text(root / RECIPE_SNAPSHOT, scene_map.recipe_yaml)
+    # Last, so that the sizes cover every file (and a map without a manifest is unfinished).
+    write_json(root / MANIFEST, {"format_version": MAP_FORMAT_VERSION, **scene_map.manifest,
+                                 FILES_KEY: _file_sizes(root)})
+
+def _save_session(scene_map: SceneMap, root: Path) -> None:
+    sensors = kapture.Sensors()
+    records = kapture.RecordsCamera()
+    for image in scene_map.images:
+        timestamp, sensor_id = image.key
+        camera = image.camera
+        sensors[sensor_id] = kapture.Camera(
+            camera.model, [camera.width, camera.height, *camera.params]
+        )
+        records[timestamp, sensor_id] = image.name
+    trajectories = trajectories_to_kapture({i.key: i.cam_from_world for i in scene_map.images})
+    kcsv.kapture_to_dir(
+        str(root), kapture.Kapture(sensors=sensors, records_camera=records,
+                                   trajectories=trajectories)
+    )
+
+def _save_features(scene_map: SceneMap, root: Path) -> None:
+    keypoints_type = scene_map.local_feature_type
+    dtype = np.dtype(scene_map.descriptor_dtype)
+    keypoints = kapture.Keypoints(keypoints_type, np.float32, 2)
+    descriptors = kapture.Descriptors(
+        keypoints_type, dtype.type, feature_dimension(scene_map.features), keypoints_type, "L2"
+    )
+    global_type = scene_map.global_descriptor_type
+    global_features = kapture.GlobalFeatures(
+        global_type, np.float32, int(scene_map.global_descriptors.shape[1]), "L2"
+    )
+    for i, image in enumerate(scene_map.images):
+        features = scene_map.features[image.name]
+        _write_array(kfeatures.get_keypoints_fullpath(keypoints_type, str(root), image.name),
+                     features.keypoints.astype(np.float32))
+        _write_array(
+            kfeatures.get_descriptors_fullpath(keypoints_type, str(root), image.name),
+            features.descriptors.astype(dtype),
+        )
+        _write_array(
+            kfeatures.get_global_features_fullpath(global_type, str(root), image.name),
+            scene_map.global_descriptors[i : i + 1].astype(np.float32),
+        )
+        keypoints.add(image.name)
+        descriptors.add(image.name)
+        global_features.add(image.name)
+    kcsv.keypoints_to_file(
+        str(root / RECONSTRUCTION / "keypoints" / keypoints_type / "keypoints.txt"), keypoints
+    )
+    kcsv.descriptors_to_file(
+        str(root / RECONSTRUCTION / "descriptors" / keypoints_type / "descriptors.txt"),
+        descriptors,
+    )
+    kcsv.global_features_to_file(
+        str(root / RECONSTRUCTION / "global_features" / global_type / "global_features.txt"),
+        global_features,
+    )
+    # Keypoint scores have no kapture slot; keep them for re-ranking and filtering.
+    np.savez(root / KEYPOINT_SCORES,
+             **{image.name: scene_map.features[image.name].scores for image in scene_map.images})
+
+def _save_points(scene_map: SceneMap, root: Path) -> None:
+    points = kapture.Points3d(np.hstack([scene_map.points3d, scene_map.colors.astype(np.float64)]))
+    kcsv.points3d_to_file(str(root / POINTS3D), points)
+    observations = kapture.Observations()
+    keypoints_type = scene_map.local_feature_type
+    for image in scene_map.images:
+        ids = scene_map.point_ids[image.name]
+        for keypoint_id in np.flatnonzero(ids >= 0):
+            observations.add(int(ids[keypoint_id]), keypoints_type, image.name,
+                             int(keypoint_id))
+    kcsv.observations_to_file(str(root / OBSERVATIONS), observations)
+
+
+def _write_array(path: str, array: np.ndarray) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    kfeatures.array_to_file(path, array)
+
+
+def load_map(root: Path, features_in_memory: bool = False) -> SceneMap:
+    """Read a map written by ``SceneMap.save``; a missing, cut or damaged file is an
+    ``InputError`` that names it.
+
+    The local features stay on disk and are read when a stage asks for them (a city-scale
+    map fits in a few GB); ``features_in_memory`` reads them all now instead.
+    """
+    root = Path(root)
+    manifest = _read_manifest(root)
+    _check_file_sizes(root, manifest)
+    session = read_session(root, require_poses=True, check_images=False)
+    images = [
+        MapImage(image.name, image.key, image.camera, session.poses[image.name])
+        for image in session.images
+    ]
+    if len(images) != manifest["num_images"]:
+        raise _damaged(root, RECORDS_FILE, f"it lists {len(images)} images, the manifest "
+                       f"{manifest['num_images']}")
+    features: Mapping[str, Features] = _read_features(
+        root, manifest["local_feature"]["plugin"], images)
+    points = _map_file(root, POINTS3D, lambda path: np.asarray(
+        kcsv.points3d_from_file(str(path)), np.float64).reshape(-1, 6))
+    if len(points) != manifest["num_points"]:
+        raise _damaged(root, POINTS3D, f"it holds {len(points)} points, the manifest "
+                       f"{manifest['num_points']}")
+    point_attributes = _map_file(root, POINT_ATTRIBUTES, _read_npz)
+    point_ids = _read_tracks(root, images, features, point_attributes, len(points))
+    if features_in_memory:
+        features = {name: features[name] for name in features}
+    return SceneMap(
+        images=images,
+        features=features,
+        global_descriptors=_read_global_descriptors(
+            root, manifest["global_descriptor"]["plugin"], images),
+        points3d=points[:, :3].copy(),
+        colors=points[:, 3:6].astype(np.uint8),
+        point_ids=point_ids,
+        point_attributes=point_attributes,
+        global_state=_map_file(root, GLOBAL_STATE, _read_npz),
+        manifest=manifest,
+        recipe_yaml=_map_file(root, RECIPE_SNAPSHOT, Path.read_text),
+    )
+
+
+def _map_file(root: Path, relative: Path, read: Callable[[Path], T]) -> T:
+    """``read(root / relative)``; a missing or unreadable file is an error naming it."""
+    path = root / relative
+    if not path.is_file():
+        raise InputError(f"map {root}: {relative} is missing; rebuild the map with `rlocs map`")
+    try:
+        return read(path)
+    except InputError:
+        raise
+    except Exception as error:  # numpy, zipfile, json and kapture each fail their own way
+        raise _damaged(root, relative, f"{type(error).__name__}: {error}") from None
+
+
+def _damaged(root: Path, relative: Path, detail: str) -> InputError:
+    return InputError(f"map {root}: {relative} is damaged ({detail}); rebuild the map with "
+                      "`rlocs map`")
+
+
+def _disagree(root: Path, first: Path, second: Path, detail: str) -> InputError:
+    return InputError(f"map {root}: {first} and {second} disagree ({detail}): one of them is "
+                      "damaged; rebuild the map with `rlocs map`")
+
+
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path) as data:
+        return {key: data[key] for key in data.files}
+
+
+def _read_manifest(root: Path) -> dict[str, Any]:
+    if not (root / MANIFEST).is_file():
+        raise InputError(f"{root} is not an rlocs map: {MANIFEST} is missing; build one with "
+                         "`rlocs map`")
+    manifest = _map_file(root, MANIFEST, lambda path: json.loads(path.read_text()))
+    if not isinstance(manifest, dict):
+        raise _damaged(root, MANIFEST, "it is not a JSON object")
+    if manifest.get("format_version") != MAP_FORMAT_VERSION:
+        raise InputError(f"{root / MANIFEST}: map format {manifest.get('format_version')} is "
+                         f"not {MAP_FORMAT_VERSION}; rebuild the map with this version of rlocs")
+    try:
+        plugins = (manifest["local_feature"]["plugin"], manifest["global_descriptor"]["plugin"])
+        counts = (manifest["num_images"], manifest["num_points"])
+    except (KeyError, TypeError) as error:
+        raise _damaged(root, MANIFEST, f"it lacks {error}") from None
+    if not all(isinstance(p, str) for p in plugins) or not all(isinstance(c, int) for c in counts):
+        raise _damaged(root, MANIFEST, "its plugin names or counts have the wrong type")
+    return manifest
+
+
+def _check_file_sizes(root: Path, manifest: dict[str, Any]) -> None:
+    """Compare every file with the size the manifest recorded: a missing or cut file is
+    named before a reader trips over it. (Maps written before sizes were recorded have no
+    ``files``; their readers' own checks still apply.)"""
+    sizes = manifest.get(FILES_KEY, {})
+    if not isinstance(sizes, dict):
+        raise _damaged(root, MANIFEST, f"its {FILES_KEY!r} is not a mapping")
+    for relative, size in sizes.items():
+        path = root / relative
+        if not path.is_file():
+            raise InputError(f"map {root}: {relative} is missing; rebuild the map with "
+                             "`rlocs map`")
+        if path.stat().st_size != size:
+            raise _damaged(root, Path(relative), f"{path.stat().st_size} bytes where the map "
+                           f"recorded {size}: it was cut short or changed")
+
+
+def _file_sizes(root: Path) -> dict[str, int]:
+    """The size of every file of the map but the manifest and the output marker."""
+    skip = {MANIFEST, Path(MARKER)}
+    return {
+        path.relative_to(root).as_posix(): path.stat().st_size
+        for path in sorted(root.rglob("*"))
+        if path.is_file() and path.relative_to(root) not in skip
+    }
+
+
+def _feature_config(root: Path, relative: Path, columns: int,
+                    dtypes: Sequence[str] = ("float32",)) -> tuple[np.dtype, int]:
+    """The storage type and size in a kapture features config, read without kapture's
+    ``eval`` of the type field (a map is data, and must not run code)."""
+
+    def read(path: Path) -> tuple[np.dtype, int]:
+        with open(path) as file:
+            (line,) = kcsv.table_from_file(file)
+        if len(line) != columns or line[1] not in dtypes or int(line[2]) < 1:
+            raise ValueError(f"expected {columns} fields, one of {', '.join(dtypes)} and a "
+                             f"positive size: {line}")
+        return np.dtype(line[1]), int(line[2])
+
+    return _map_file(root, relative, read)
+
+
+def _relative(root: Path, full_path: str) -> Path:
+    return Path(full_path).relative_to(root)
+
+
+def _read_features(root: Path, keypoints_type: str, images: list[MapImage]) -> MapFeatures:
+    """The features of every image, on disk; their counts are checked to agree by size."""
+    keypoints_config = RECONSTRUCTION / "keypoints" / keypoints_type / "keypoints.txt"
+    if _feature_config(root, keypoints_config, 3)[1] != 2:
+        raise _damaged(root, keypoints_config, "keypoints must have 2 coordinates")
+    dtype, dimension = _feature_config(
+        root, RECONSTRUCTION / "descriptors" / keypoints_type / "descriptors.txt", 5,
+        DESCRIPTOR_DTYPES)
+    scores = _map_file(root, KEYPOINT_SCORES, _read_npz)
+    files = {}
+    for image in images:
+        keypoints_file, descriptors_file = (_relative(root, full(
+            keypoints_type, str(root), image.name)) for full in (
+            kfeatures.get_keypoints_fullpath, kfeatures.get_descriptors_fullpath))
+        count = _rows_in(root, keypoints_file, 2 * 4)
+        if _rows_in(root, descriptors_file, dimension * dtype.itemsize) != count:
+            raise _disagree(root, keypoints_file, descriptors_file,
+                            f"not as many descriptors as {count} keypoints")
+        if image.name not in scores or scores[image.name].shape != (count,):
+            raise _disagree(root, keypoints_file, KEYPOINT_SCORES,
+                            f"{count} keypoints, not as many scores")
+        # The kapture files keep no image size; the image's camera has it.
+        files[image.name] = FeatureFiles(root / keypoints_file, root / descriptors_file, count,
+                                         (image.camera.width, image.camera.height))
+    return MapFeatures(files, scores, dimension, dtype)
+
+
+def _rows_in(root: Path, relative: Path, row_bytes: int) -> int:
+    """The rows of ``row_bytes`` each in a binary features file, from its size."""
+    path = root / relative
+    if not path.is_file():
+        raise InputError(f"map {root}: {relative} is missing; rebuild the map with `rlocs map`")
+    size = path.stat().st_size
+    if size % row_bytes:
+        raise _damaged(root, relative, f"{size} bytes is not a whole number of "
+                       f"{row_bytes}-byte rows")
+    return size // row_bytes
+
+
+def _read_global_descriptors(root: Path, global_type: str, images: list[MapImage]
+                             ) -> np.ndarray:
+    _, dimension = _feature_config(
+        root, RECONSTRUCTION / "global_features" / global_type / "global_features.txt", 4)
+    rows = [
+        _map_file(root, _relative(root, kfeatures.get_global_features_fullpath(
+            global_type, str(root), image.name)),
+            lambda path: kfeatures.array_from_file(str(path), np.float32, dimension).reshape(-1))
+        for image in images
+    ]
+    for image, row in zip(images, rows, strict=True):
+        if row.shape != (dimension,):
+            raise _damaged(root, _relative(root, kfeatures.get_global_features_fullpath(
+                global_type, str(root), image.name)), f"{row.size} values, not {dimension}")
+    return np.stack(rows).astype(np.float32)
+
+
+def _read_tracks(
+    root: Path, images: list[MapImage], features: MapFeatures,
+    point_attributes: dict[str, np.ndarray], num_points: int,
+) -> dict[str, np.ndarray]:
+    """``point_ids`` per image from tracks.npy, every id checked to be in range."""
+    tracks = _map_file(root, TRACKS, lambda path: np.load(path, allow_pickle=False))
+    if tracks.ndim != 2 or tracks.shape[1] != 3 or tracks.dtype.kind != "i":
+        raise _damaged(root, TRACKS, f"an array of {tracks.dtype} {tracks.shape}, not (M, 3) "
+                       "integers")
+    point, image, keypoint = (tracks[:, column].astype(np.int64) for column in range(3))
+    counts = np.array([features.count(i.name) for i in images] + [0], np.int64)
+    in_image = (image >= 0) & (image < len(images))
+    valid = in_image & (point >= 0) & (point < num_points) & (keypoint >= 0)
+    valid[valid] &= keypoint[valid] < counts[image[valid]]
+    if not valid.all():
+        bad = int(np.flatnonzero(~valid)[0])
+        raise _damaged(root, TRACKS, f"element {bad} (point {point[bad]}, image {image[bad]}, "
+                       f"keypoint {keypoint[bad]}) is not in the map")
+    track_length = point_attributes.get(TRACK_LENGTH)
+    if track_length is None or track_length.shape != (num_points,):
+        raise _damaged(root, POINT_ATTRIBUTES, f"{TRACK_LENGTH} is not one per point")
+    if len(point) != int(track_length.sum()):
+        raise _damaged(root, TRACKS, f"{len(point)} observations where the tracks hold "
+                       f"{int(track_length.sum())}")
+    _check_observations_file(root, int(np.count_nonzero(track_length)))
+    order = np.argsort(image, kind="stable")
+    bounds = np.searchsorted(image[order], np.arange(len(images) + 1))
+    point_ids = {}
+    for n, map_image in enumerate(images):
+        rows = order[bounds[n] : bounds[n + 1]]
+        point_ids[map_image.name] = np.full(counts[n], -1, np.int64)
+        point_ids[map_image.name][keypoint[rows]] = point[rows]
+    return point_ids
+
+
+def _check_observations_file(root: Path, tracked_points: int) -> None:
+    """kapture's observations.txt, which rlocs writes for kapture's tools and reads from
+    tracks.npy, must hold a line per tracked point: counted, not parsed."""
+
+    def count_lines(path: Path) -> int:
+        data = path.read_bytes()
+        lines = data.count(b"\n") + (0 if data.endswith(b"\n") or not data else 1)
+        return lines - data.count(b"\n#") - data.startswith(b"#")
+
+    lines = _map_file(root, OBSERVATIONS, count_lines)
+    if lines != tracked_points:
+        raise _damaged(root, OBSERVATIONS, f"{lines} points observed where the tracks hold "
+                       f"{tracked_points}")
