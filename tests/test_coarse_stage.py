@@ -14,6 +14,7 @@ from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Candidate, Correspondences, Failure
 from rlocs_core.maps.scene_map import SceneMap
 from rlocs_core.registry.discovery import default_registry
+from tests.manifests import in_memory_manifest
 
 CAMERA = Camera("PINHOLE", 640, 480, (500.0, 500.0, 320.0, 240.0))
 TRUTH = Pose.from_quaternion(np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.2, -0.1, 0.5]))
@@ -32,7 +33,8 @@ def _scene(num: int = 400, seed: int = 0):
     all_points = np.vstack([points, points + DISTANT])
     scene_map = SceneMap(images=[], features={}, global_descriptors=np.zeros((0, 8)),
                          points3d=all_points, colors=np.zeros((2 * num, 3), np.uint8),
-                         point_ids={}, point_attributes={}, global_state={}, manifest={})
+                         point_ids={}, point_attributes={}, global_state={},
+                         manifest=in_memory_manifest(0, 2 * num))
     return Query("q", features, CAMERA), scene_map, num
 
 

@@ -129,7 +129,7 @@ def semantic_map(small_scene, tmp_path_factory) -> Path:
 def test_a_map_with_a_segmenter_records_it(semantic_map):
     scene_map = load_map(semantic_map)
     assert scene_map.has_semantics
-    assert scene_map.manifest["segmenter"]["plugin"] == "label_images"
+    assert scene_map.manifest.segmenter.plugin == "label_images"
     assert scene_map.point_attributes[SEMANTIC_LABEL].shape == scene_map.points3d.shape[:1]
 
 

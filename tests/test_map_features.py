@@ -100,7 +100,8 @@ def float16_map(small_scene, tmp_path_factory):
 
 def test_a_float16_map_stores_half_the_bytes_and_reads_float32(small_map, float16_map):
     half, full = load_map(float16_map), load_map(small_map, features_in_memory=True)
-    assert half.descriptor_dtype == "float16" and full.descriptor_dtype == "float32"
+    assert half.manifest.descriptor_dtype == "float16"
+    assert full.manifest.descriptor_dtype == "float32"
     config = next(float16_map.glob("reconstruction/descriptors/*/descriptors.txt")).read_text()
     assert ", float16, 128," in config
     for image in full.images:

@@ -23,7 +23,7 @@ def test_map_round_trips_through_disk(small_map):
     lengths = np.bincount(observed, minlength=len(scene_map.points3d))
     np.testing.assert_array_equal(lengths, scene_map.point_attributes["track_length"])
     assert (scene_map.point_attributes["reprojection_error_px"] <= 4.0).all()
-    assert scene_map.manifest["local_feature"]["plugin"] == "sift"
+    assert scene_map.manifest.local_feature.plugin == "sift"
     assert "versions" in scene_map.recipe_yaml
     assert scene_map.global_descriptors.shape == (8, 64 * 128)
 

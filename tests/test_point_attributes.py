@@ -1,5 +1,7 @@
 """Per-point attributes against values worked out by hand, and their life in a map."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -10,7 +12,7 @@ from rlocs_core.mapping.observation_constraints import (
     visibility_cones,
 )
 from rlocs_core.maps.scene_map import Tracks
-from rlocs_core.maps.storage import load_map, save_map
+from rlocs_core.maps.storage import FILES_KEY, MANIFEST, MAP_FORMAT_VERSION, load_map, save_map
 from rlocs_core.point_attributes import (
     CONE_APERTURE_DEG,
     DESCRIPTOR_SOURCE,
@@ -126,18 +128,21 @@ def test_point_attributes_name_the_medoid_by_image_and_keypoint():
 def test_a_map_stores_every_attribute_and_round_trips(small_map, tmp_path):
     scene_map = load_map(small_map)
     num_points = len(scene_map.points3d)
-    assert scene_map.manifest["format_version"] == 3
-    assert scene_map.manifest["segmenter"] is None and not scene_map.has_semantics
+    written = json.loads((small_map / MANIFEST).read_text())
+    assert written["format_version"] == MAP_FORMAT_VERSION
+    assert scene_map.manifest.segmenter is None and not scene_map.has_semantics
     shapes = {MAX_DISTANCE: (num_points,), MEAN_DIRECTION: (num_points, 3),
               CONE_APERTURE_DEG: (num_points,), TRACK_LENGTH: (num_points,),
               REPROJECTION_ERROR_PX: (num_points,), DESCRIPTOR_SOURCE: (num_points, 2)}
     assert {k: v.shape for k, v in scene_map.point_attributes.items()} == shapes
     save_map(scene_map, tmp_path / "copy")
     again = load_map(tmp_path / "copy")
-    # File sizes are recorded per save (docs/robustness.md); the rest must round-trip.
-    assert ({k: v for k, v in again.manifest.items() if k != "files"}
-            == {k: v for k, v in scene_map.manifest.items() if k != "files"})
-    assert set(again.manifest["files"]) == set(scene_map.manifest["files"])
+    assert again.manifest == scene_map.manifest
+    # File sizes are recorded per save (docs/robustness.md); the rest of the file, key
+    # order included, must round-trip through the model.
+    rewritten = json.loads((tmp_path / "copy" / MANIFEST).read_text())
+    assert set(rewritten.pop(FILES_KEY)) == set(written.pop(FILES_KEY))
+    assert list(rewritten.items()) == list(written.items())
     for name, values in scene_map.point_attributes.items():
         assert again.point_attributes[name].dtype == values.dtype
         np.testing.assert_array_equal(again.point_attributes[name], values)

@@ -235,7 +235,7 @@ def test_a_map_is_built_from_precomputed_descriptors(precomputed_scene, precompu
 
     exported = precomputed_scene[3]["mapping_export"]
     scene_map = load_map(precomputed_map)
-    assert scene_map.manifest["global_descriptor"]["plugin"] == "precomputed"
+    assert scene_map.manifest.global_descriptor.plugin == "precomputed"
     assert len(scene_map.points3d) > 500
     for image, row in zip(scene_map.images, scene_map.global_descriptors, strict=True):
         np.testing.assert_allclose(row, exported[image.name], atol=1e-6)

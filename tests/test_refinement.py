@@ -38,6 +38,7 @@ from rlocs_core.point_attributes import (
 from rlocs_core.registry.discovery import default_registry
 from rlocs_core.registry.recipes import load_recipe
 from tests.conftest import REPO
+from tests.manifests import in_memory_manifest
 
 OC_GEOMETRIC = REPO / "recipes" / "oc-geometric.yaml"
 COARSE_FULL = REPO / "recipes" / "coarse-full.yaml"
@@ -234,7 +235,7 @@ def constructed(num: int = 400, noise_px: float = 1.0, seed: int = 0, copies: in
     scene_map = SceneMap(images=images, features=features, global_descriptors=np.zeros((1, 8)),
                          points3d=points, colors=np.zeros((num, 3), np.uint8),
                          point_ids=point_ids, point_attributes=attributes, global_state={},
-                         manifest={})
+                         manifest=in_memory_manifest(copies, num))
     order = rng.permutation(num)
     keypoints = CAMERA.project(points_cam[order]) + rng.normal(0, noise_px, (num, 2))
     query_descriptors = descriptors[order] + rng.normal(0, 0.05, (num, 32)).astype(np.float32)

@@ -41,7 +41,7 @@ def test_espnetv2_recipe_votes_point_labels_and_localizes_herz_jesus(tmp_path, m
 
     scene_map = load_map(out / "map")
     assert scene_map.has_semantics
-    assert scene_map.manifest["segmenter"]["plugin"] == "espnetv2"
+    assert scene_map.manifest.segmenter.plugin == "espnetv2"
     labels = scene_map.point_attributes[SEMANTIC_LABEL]
     shares = scene_map.point_attributes[SEMANTIC_VOTE_SHARE]
     assert len(labels) == len(scene_map.points3d) > 1000

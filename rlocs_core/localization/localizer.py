@@ -25,20 +25,19 @@ from rlocs_core.registry.components import Components
 from rlocs_core.registry.discovery import Registry
 from rlocs_core.segmentation.labels import sample_labels
 
-# What must agree between the map and the recipe for their features to be comparable.
-_FEATURE_STAGES = ("local_feature", "global_descriptor")
 T = TypeVar("T")
 
 
 def check_map_compatible(scene_map: SceneMap, components: Components) -> None:
     """A map can only be queried with the features it was built with, and filters need
     the per-point attributes they read."""
-    for stage in _FEATURE_STAGES:
-        built = scene_map.manifest[stage]
+    manifest = scene_map.manifest
+    for stage, built in (("local_feature", manifest.local_feature),
+                         ("global_descriptor", manifest.global_descriptor)):
         wanted = components.identities[stage]
-        if (built["plugin"], built["params"]) != (wanted["plugin"], wanted["params"]):
+        if (built.plugin, built.params) != (wanted["plugin"], wanted["params"]):
             raise InputError(
-                f"the map was built with {stage} {built['plugin']} {built['params']}, "
+                f"the map was built with {stage} {built.plugin} {built.params}, "
                 f"but the recipe asks for {wanted['plugin']} {wanted['params']}; "
                 "localize with the recipe that built the map (saved in its rlocs/recipe.yaml) "
                 "or rebuild the map with this recipe"

@@ -37,8 +37,9 @@ from rlocs_core.mapping.extraction import extract_features
 from rlocs_core.mapping.observation_constraints import point_attributes
 from rlocs_core.mapping.triangulation import TriangulatedPoints, TriangulationInput, triangulate
 from rlocs_core.mapping.two_view import epipolar_inliers
+from rlocs_core.maps.manifest import MapManifest
 from rlocs_core.maps.map_features import descriptors_at
-from rlocs_core.maps.scene_map import DESCRIPTOR_DTYPE_KEY, MapImage, SceneMap, Tracks
+from rlocs_core.maps.scene_map import MapImage, SceneMap, Tracks
 from rlocs_core.maps.storage import save_map
 from rlocs_core.point_attributes import SEMANTIC_LABEL, TRACK_LENGTH
 from rlocs_core.registry.components import Components
@@ -309,18 +310,17 @@ def _drop_points(points: TriangulatedPoints, attributes: dict[str, np.ndarray],
 
 def _manifest(
     recipe: Recipe, session: Session, components: Components, num_points: int
-) -> dict[str, object]:
-    return {
+) -> MapManifest:
+    return MapManifest.model_validate({
         "rlocs_version": __version__,
         "recipe": recipe.name,
         "mapping_session": str(session.root.resolve()),
         "num_images": len(session.images),
         "num_points": num_points,
-        DESCRIPTOR_DTYPE_KEY: recipe.mapping.descriptor_dtype,
+        "descriptor_dtype": recipe.mapping.descriptor_dtype,
         **components.identities,
-        # Always present, null without a segmenter: the map then has no semantic attributes.
         "segmenter": components.identities.get("segmenter"),
-    }
+    })
 
 
 def _images_of(session: Session) -> Iterator[np.ndarray]:

@@ -7,17 +7,16 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
 from rlocs_core.features import Features
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.io.sessions import RecordKey
+from rlocs_core.maps.manifest import MapManifest
 from rlocs_core.maps.map_features import descriptors_at
 from rlocs_core.point_attributes import DESCRIPTOR_SOURCE
-
-DESCRIPTOR_DTYPE_KEY = "descriptor_dtype"
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,30 +75,17 @@ class SceneMap:
     point_ids: dict[str, np.ndarray]
     point_attributes: dict[str, np.ndarray]
     global_state: dict[str, np.ndarray]
-    manifest: dict[str, Any]
+    manifest: MapManifest
     recipe_yaml: str = ""
-
-    @property
-    def local_feature_type(self) -> str:
-        return self.manifest["local_feature"]["plugin"]
-
-    @property
-    def global_descriptor_type(self) -> str:
-        return self.manifest["global_descriptor"]["plugin"]
 
     @property
     def has_semantics(self) -> bool:
         """Whether the map was built with a segmenter (and stores per-point label votes)."""
-        return self.manifest.get("segmenter") is not None
+        return self.manifest.segmenter is not None
 
     def tracks(self) -> Tracks:
         """Every observation of every point, image-major."""
         return Tracks.from_point_ids([self.point_ids[image.name] for image in self.images])
-
-    @property
-    def descriptor_dtype(self) -> str:
-        """How the map stores its descriptors (``float32`` or ``float16``); reads are float32."""
-        return self.manifest.get(DESCRIPTOR_DTYPE_KEY, "float32")
 
     def point_sources(
         self, mode: Literal["medoid", "all"] = "medoid"

@@ -17,11 +17,13 @@ import kapture
 import kapture.io.csv as kcsv
 import kapture.io.features as kfeatures
 import numpy as np
+from pydantic import ValidationError
 
 from rlocs_core.errors import InputError
 from rlocs_core.execution.outputs import MARKER, write_json, write_text
 from rlocs_core.features import Features
 from rlocs_core.io.sessions import RECORDS_FILE, read_session, trajectories_to_kapture
+from rlocs_core.maps.manifest import MapManifest
 from rlocs_core.maps.map_features import (
     DESCRIPTOR_DTYPES,
     FeatureFiles,
@@ -63,8 +65,8 @@ def save_map(scene_map: SceneMap, root: Path) -> None:
     np.savez(root / POINT_ATTRIBUTES, **scene_map.point_attributes)
     write_text(root / RECIPE_SNAPSHOT, scene_map.recipe_yaml)
     # Last, so that the sizes cover every file (and a map without a manifest is unfinished).
-    write_json(root / MANIFEST, {"format_version": MAP_FORMAT_VERSION, **scene_map.manifest,
-                                 FILES_KEY: _file_sizes(root)})
+    write_json(root / MANIFEST, {"format_version": MAP_FORMAT_VERSION,
+                                 **scene_map.manifest.as_json(), FILES_KEY: _file_sizes(root)})
 
 def _save_session(scene_map: SceneMap, root: Path) -> None:
     sensors = kapture.Sensors()
@@ -83,13 +85,13 @@ def _save_session(scene_map: SceneMap, root: Path) -> None:
     )
 
 def _save_features(scene_map: SceneMap, root: Path) -> None:
-    keypoints_type = scene_map.local_feature_type
-    dtype = np.dtype(scene_map.descriptor_dtype)
+    keypoints_type = scene_map.manifest.local_feature.plugin
+    dtype = np.dtype(scene_map.manifest.descriptor_dtype)
     keypoints = kapture.Keypoints(keypoints_type, np.float32, 2)
     descriptors = kapture.Descriptors(
         keypoints_type, dtype.type, feature_dimension(scene_map.features), keypoints_type, "L2"
     )
-    global_type = scene_map.global_descriptor_type
+    global_type = scene_map.manifest.global_descriptor.plugin
     global_features = kapture.GlobalFeatures(
         global_type, np.float32, int(scene_map.global_descriptors.shape[1]), "L2"
     )
@@ -127,7 +129,7 @@ def _save_points(scene_map: SceneMap, root: Path) -> None:
     points = kapture.Points3d(np.hstack([scene_map.points3d, scene_map.colors.astype(np.float64)]))
     kcsv.points3d_to_file(str(root / POINTS3D), points)
     observations = kapture.Observations()
-    keypoints_type = scene_map.local_feature_type
+    keypoints_type = scene_map.manifest.local_feature.plugin
     for image in scene_map.images:
         ids = scene_map.point_ids[image.name]
         for keypoint_id in np.flatnonzero(ids >= 0):
@@ -149,23 +151,23 @@ def load_map(root: Path, features_in_memory: bool = False) -> SceneMap:
     map fits in a few GB); ``features_in_memory`` reads them all now instead.
     """
     root = Path(root)
-    manifest = _read_manifest(root)
-    _check_file_sizes(root, manifest)
+    manifest, sizes = _read_manifest(root)
+    _check_file_sizes(root, sizes)
     session = read_session(root, require_poses=True, check_images=False)
     images = [
         MapImage(image.name, image.key, image.camera, session.poses[image.name])
         for image in session.images
     ]
-    if len(images) != manifest["num_images"]:
+    if len(images) != manifest.num_images:
         raise _damaged(root, RECORDS_FILE, f"it lists {len(images)} images, the manifest "
-                       f"{manifest['num_images']}")
+                       f"{manifest.num_images}")
     features: Mapping[str, Features] = _read_features(
-        root, manifest["local_feature"]["plugin"], images)
+        root, manifest.local_feature.plugin, images)
     points = _map_file(root, POINTS3D, lambda path: np.asarray(
         kcsv.points3d_from_file(str(path)), np.float64).reshape(-1, 6))
-    if len(points) != manifest["num_points"]:
+    if len(points) != manifest.num_points:
         raise _damaged(root, POINTS3D, f"it holds {len(points)} points, the manifest "
-                       f"{manifest['num_points']}")
+                       f"{manifest.num_points}")
     point_attributes = _map_file(root, POINT_ATTRIBUTES, _read_npz)
     point_ids = _read_tracks(root, images, features, point_attributes, len(points))
     if features_in_memory:
@@ -174,7 +176,7 @@ def load_map(root: Path, features_in_memory: bool = False) -> SceneMap:
         images=images,
         features=features,
         global_descriptors=_read_global_descriptors(
-            root, manifest["global_descriptor"]["plugin"], images),
+            root, manifest.global_descriptor.plugin, images),
         points3d=points[:, :3].copy(),
         colors=points[:, 3:6].astype(np.uint8),
         point_ids=point_ids,
@@ -213,31 +215,32 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
         return {key: data[key] for key in data.files}
 
 
-def _read_manifest(root: Path) -> dict[str, Any]:
+def _read_manifest(root: Path) -> tuple[MapManifest, Any]:
+    """The manifest and the file sizes it records (``{}`` where it records none)."""
     if not (root / MANIFEST).is_file():
         raise InputError(f"{root} is not an rlocs map: {MANIFEST} is missing; build one with "
                          "`rlocs map`")
-    manifest = _map_file(root, MANIFEST, lambda path: json.loads(path.read_text()))
-    if not isinstance(manifest, dict):
+    data = _map_file(root, MANIFEST, lambda path: json.loads(path.read_text()))
+    if not isinstance(data, dict):
         raise _damaged(root, MANIFEST, "it is not a JSON object")
-    if manifest.get("format_version") != MAP_FORMAT_VERSION:
-        raise InputError(f"{root / MANIFEST}: map format {manifest.get('format_version')} is "
+    if data.get("format_version") != MAP_FORMAT_VERSION:
+        raise InputError(f"{root / MANIFEST}: map format {data.get('format_version')} is "
                          f"not {MAP_FORMAT_VERSION}; rebuild the map with this version of rlocs")
+    fields = {key: value for key, value in data.items() if key not in ("format_version",
+                                                                       FILES_KEY)}
     try:
-        plugins = (manifest["local_feature"]["plugin"], manifest["global_descriptor"]["plugin"])
-        counts = (manifest["num_images"], manifest["num_points"])
-    except (KeyError, TypeError) as error:
-        raise _damaged(root, MANIFEST, f"it lacks {error}") from None
-    if not all(isinstance(p, str) for p in plugins) or not all(isinstance(c, int) for c in counts):
-        raise _damaged(root, MANIFEST, "its plugin names or counts have the wrong type")
-    return manifest
+        manifest = MapManifest.model_validate(fields)
+    except ValidationError as error:
+        first = error.errors()[0]
+        where = ".".join(str(part) for part in first["loc"]) or "its fields"
+        raise _damaged(root, MANIFEST, f"{where}: {first['msg']}") from None
+    return manifest, data.get(FILES_KEY, {})
 
 
-def _check_file_sizes(root: Path, manifest: dict[str, Any]) -> None:
+def _check_file_sizes(root: Path, sizes: Any) -> None:
     """Compare every file with the size the manifest recorded: a missing or cut file is
     named before a reader trips over it. (Maps written before sizes were recorded have no
     ``files``; their readers' own checks still apply.)"""
-    sizes = manifest.get(FILES_KEY, {})
     if not isinstance(sizes, dict):
         raise _damaged(root, MANIFEST, f"its {FILES_KEY!r} is not a mapping")
     for relative, size in sizes.items():

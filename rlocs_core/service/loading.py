@@ -52,8 +52,8 @@ def describe_map(map_dir: Path, scene_map: SceneMap, snapshot: dict[str, Any]) -
         num_points=len(scene_map.points3d),
         images=[MapImageRecord(name=image.name, center=image.cam_from_world.center.tolist())
                 for image in scene_map.images],
-        local_feature=scene_map.local_feature_type,
-        global_descriptor=scene_map.global_descriptor_type,
+        local_feature=scene_map.manifest.local_feature.plugin,
+        global_descriptor=scene_map.manifest.global_descriptor.plugin,
         recipe=recipe,
         versions=snapshot[SNAPSHOT_VERSIONS_KEY],
         camera_models=dict(CAMERA_MODEL_NUM_PARAMS),

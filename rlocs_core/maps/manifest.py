@@ -1,0 +1,78 @@
+"""What a map records about how it was built: ``rlocs/manifest.json`` as a model.
+
+The file holds one key per stage (``local_feature``, ..., ``segmenter``, null without one)
+and one per observation filter (``observation_filters[0]``, ...), each the registry's
+identity of the component; :class:`MapManifest` gathers the filters into a list and
+:meth:`MapManifest.as_json` writes them back flat, in the order the builder always wrote
+them. The format version and the file sizes are the storage's (:mod:`rlocs_core.maps.storage`).
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, model_validator
+
+# The field of the filters, and the prefix of their keys in the file (the recipe's key too).
+_FILTERS = "observation_filters"
+
+
+class ComponentRecord(BaseModel):
+    """One component that built the map: its kind, plugin, distribution, version and params
+    (``PluginInfo.identity``)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    kind: str
+    plugin: str
+    package: str
+    version: str
+    params: dict[str, Any]
+
+
+class MapManifest(BaseModel):
+    """The recipe, session and components a map was built from, and its sizes."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    rlocs_version: str
+    recipe: str
+    mapping_session: str
+    num_images: StrictInt
+    num_points: StrictInt
+    descriptor_dtype: Literal["float32", "float16"]
+    local_feature: ComponentRecord
+    matcher: ComponentRecord
+    global_descriptor: ComponentRecord
+    # Always recorded, None without a segmenter: the map then has no semantic attributes.
+    segmenter: ComponentRecord | None
+    pose_solver: ComponentRecord
+    observation_filters: list[ComponentRecord] = Field(default_factory=list)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _gather_filters(cls, data: Any) -> Any:
+        """``observation_filters[i]`` keys, as the file and ``Components.identities`` hold
+        them, into the ``observation_filters`` list."""
+        if not isinstance(data, dict) or _FILTERS in data:
+            return data
+        data = dict(data)
+        filters = []
+        for index in itertools.count():
+            key = f"{_FILTERS}[{index}]"
+            if key not in data:
+                break
+            filters.append(data.pop(key))
+        return {**data, _FILTERS: filters}
+
+    def as_json(self) -> dict[str, Any]:
+        """The manifest as ``rlocs/manifest.json`` holds it (without format and sizes)."""
+        stages = self.model_dump(mode="json", exclude={_FILTERS})
+        filters = {f"{_FILTERS}[{index}]": record.model_dump(mode="json")
+                   for index, record in enumerate(self.observation_filters)}
+        if self.segmenter is not None:
+            return {**stages, **filters}
+        # Without a segmenter, its null came last (after the filters) in every map written.
+        del stages["segmenter"]
+        return {**stages, **filters, "segmenter": None}
