@@ -28,6 +28,14 @@ class Features:
     descriptors: (N, D) float32; image_size: (width, height) in pixels of the image the
     keypoints lie in, for matchers that read geometry (LightGlue normalises keypoints by it).
     None where the plugin does not say: the core fills it from the image or its camera.
+
+    Features made of several parts (the ``hybrid`` of two local features) say which part
+    each keypoint belongs to: ``part`` (N,) integers in [0, K) and ``part_widths`` the K
+    parts' descriptor sizes. Part k's descriptors occupy columns
+    ``sum(part_widths[:k]) : sum(part_widths[:k + 1])`` and every other column of its rows
+    is zero, so each row keeps its part's norm. Keypoints of different parts are never to
+    be matched: every stage that compares descriptors compares within a part. Both are
+    None for ordinary features.
     """
 
     keypoints: np.ndarray
@@ -35,6 +43,8 @@ class Features:
     descriptors: np.ndarray
     metric: DescriptorMetric = DescriptorMetric.L2
     image_size: tuple[int, int] | None = None
+    part: np.ndarray | None = None
+    part_widths: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.keypoints)
@@ -45,6 +55,22 @@ class Features:
             )
         if self.descriptors.ndim != 2 or len(self.descriptors) != n:
             raise ValueError(f"descriptors must be (N,D) with N={n}, got {self.descriptors.shape}")
+        if (self.part is None) != (self.part_widths is None):
+            raise ValueError("part and part_widths go together: give both or neither")
+        if self.part is not None:
+            self._check_parts()
+
+    def _check_parts(self) -> None:
+        widths = self.part_widths
+        if self.part.shape != (len(self),) or self.part.dtype.kind not in "iu":
+            raise ValueError(f"part must be (N,) integers with N={len(self)}, got "
+                             f"{self.part.dtype} {self.part.shape}")
+        if sum(widths) != self.dimension or min(widths, default=0) < 1:
+            raise ValueError(f"part_widths {widths} must be positive and add up to the "
+                             f"descriptor size {self.dimension}")
+        if len(self) and not 0 <= self.part.min() <= self.part.max() < len(widths):
+            raise ValueError(f"part ids must lie in [0, {len(widths)}), got "
+                             f"[{self.part.min()}, {self.part.max()}]")
 
     def __len__(self) -> int:
         return len(self.keypoints)
@@ -55,7 +81,8 @@ class Features:
 
     def subset(self, indices: np.ndarray) -> Features:
         return Features(self.keypoints[indices], self.scores[indices], self.descriptors[indices],
-                        self.metric, self.image_size)
+                        self.metric, self.image_size,
+                        None if self.part is None else self.part[indices], self.part_widths)
 
     def with_image_size(self, width: int, height: int) -> Features:
         """These features with ``image_size`` (width, height) where the plugin left it None."""

@@ -5,18 +5,18 @@ side in one ``Features``; the ``hybrid`` matcher matches each part with its own 
 only against the same part, so their 2D-2D matches, and through the map's tracks their
 2D-3D correspondences, are pooled for PnP while every part keeps its own descriptors.
 
-Descriptor layout of a hybrid keypoint of part k (of K), D = sum(dims) + 2K columns::
+Layout of a hybrid ``Features`` of K parts, D = sum(widths) columns::
 
-    [ block_0 | ... | block_k | ... | block_K-1 | one-hot(k) (K) | dims (K) ]
+    [ block_0 | ... | block_k | ... | block_K-1 ]
 
-Its own descriptor sits in block k, zeros elsewhere. The one-hot columns say which part a
-keypoint belongs to; the last K columns repeat the block widths in every row, so the layout
-travels with the descriptors through the cache and the map (no extra file) and any stage
-can split them. Both headers leave L2 distances between same-part descriptors unchanged
-(the dims columns are equal in every row) and put descriptors of different parts
-sqrt(|a|² + |b|² + 2) apart (2 for unit-norm ones), farther than any match, so a stage
-that compares hybrid descriptors directly (the map points' guided matching) never pairs
-keypoints of different parts.
+A keypoint of part k has its own descriptor in block k and zeros elsewhere, so it keeps
+its own norm (1 for unit-norm parts) and its distances to keypoints of the same part.
+``Features.part`` says which part each keypoint belongs to and ``Features.part_widths`` the
+block widths; both travel with the features through the cache and the map. Stages compare
+descriptors within a part only: the hybrid matcher splits the parts apart, and Module IV's
+2D-3D matching matches each query keypoint against the map points of its own part.
+(Different parts' rows are also orthogonal, so a stage that compared them would find them
+sqrt(|a|² + |b|²) apart, but no stage relies on that.)
 """
 
 from __future__ import annotations
@@ -82,37 +82,23 @@ class HybridFeatureParams(BaseModel):
 class HybridFeatureLayout:
     """Where each part's descriptors lie in a hybrid descriptor (see the module docstring)."""
 
-    def __init__(self, dims: list[int]) -> None:
-        self.dims = [int(d) for d in dims]
-        self.starts = np.r_[0, np.cumsum(self.dims)].astype(int)
-        self.header = int(self.starts[-1])
-        self.width = self.header + 2 * len(self.dims)
+    def __init__(self, widths: tuple[int, ...]) -> None:
+        self.widths = tuple(int(w) for w in widths)
+        self.starts = np.r_[0, np.cumsum(self.widths)].astype(int)
 
     @classmethod
     def of(cls, features: Features, parts: int) -> HybridFeatureLayout:
         """The layout of hybrid ``features`` made of ``parts`` parts, checked."""
-        if features.dimension < 2 * parts + parts:
-            raise ValueError(f"descriptors of size {features.dimension} are not a hybrid of "
-                             f"{parts} parts: were they made by local_feature `hybrid` with "
-                             f"{parts} features?")
-        if len(features) == 0:
-            return cls([(features.dimension - 2 * parts) // parts] * parts)
-        dims = features.descriptors[0, -parts:]
-        layout = cls(np.rint(dims).astype(int).tolist())
-        if layout.width != features.dimension or not np.all(dims == layout.dims):
-            raise ValueError(f"descriptors of size {features.dimension} do not hold a layout "
-                             f"of {parts} parts (header {dims.tolist()}): a hybrid of another "
-                             "number of features?")
-        return layout
-
-    def part_of(self, features: Features) -> np.ndarray:
-        """(N,) the part each keypoint belongs to."""
-        return np.argmax(features.descriptors[:, self.header:self.header + len(self.dims)],
-                         axis=1)
+        if features.part_widths is None or len(features.part_widths) != parts:
+            found = ("no parts" if features.part_widths is None
+                     else f"{len(features.part_widths)} parts")
+            raise ValueError(f"features with {found} are not a hybrid of {parts} parts: were "
+                             f"they made by local_feature `hybrid` with {parts} features?")
+        return cls(features.part_widths)
 
     def split(self, features: Features, part: int) -> tuple[np.ndarray, Features]:
         """The rows of part ``part`` and their own features (its descriptor block only)."""
-        rows = np.flatnonzero(self.part_of(features) == part)
+        rows = np.flatnonzero(features.part == part)
         block = slice(self.starts[part], self.starts[part + 1])
         return rows, Features(features.keypoints[rows], features.scores[rows],
                               np.ascontiguousarray(features.descriptors[rows, block]),
@@ -120,18 +106,18 @@ class HybridFeatureLayout:
 
     def join(self, parts: list[Features]) -> Features:
         """One hybrid ``Features`` from the parts' own, in part order."""
-        rows = []
+        descriptors = np.zeros((sum(len(f) for f in parts), int(self.starts[-1])), np.float32)
+        offsets = np.r_[0, np.cumsum([len(f) for f in parts])]
         for index, features in enumerate(parts):
-            block = np.zeros((len(features), self.width), np.float32)
-            block[:, self.starts[index]:self.starts[index + 1]] = features.descriptors
-            block[:, self.header + index] = 1.0
-            block[:, self.header + len(self.dims):] = self.dims
-            rows.append(block)
+            descriptors[offsets[index]:offsets[index + 1],
+                        self.starts[index]:self.starts[index + 1]] = features.descriptors
         return Features(
             np.concatenate([f.keypoints for f in parts]).astype(np.float32),
             np.concatenate([f.scores for f in parts]).astype(np.float32),
-            np.concatenate(rows), parts[0].metric,
-            next((f.image_size for f in parts if f.image_size is not None), None))
+            descriptors, parts[0].metric,
+            next((f.image_size for f in parts if f.image_size is not None), None),
+            part=np.repeat(np.arange(len(parts), dtype=np.int16), [len(f) for f in parts]),
+            part_widths=self.widths)
 
 
 def _parts_identity(plugins: list[Any]) -> str:
@@ -171,7 +157,7 @@ class HybridFeature(LocalFeature):
 
     def extract(self, image: np.ndarray) -> Features:
         extracted = [plugin.extract(image) for plugin in self.parts]
-        return HybridFeatureLayout([f.dimension for f in extracted]).join(extracted)
+        return HybridFeatureLayout(tuple(f.dimension for f in extracted)).join(extracted)
 
     @classmethod
     def contract_params(cls) -> dict[str, Any]:

@@ -9,6 +9,7 @@ from rlocs_core.errors import DamagedCacheWarning, OutputError
 from rlocs_core.execution.outputs import MARKER, atomic_directory, check_output_directory
 from rlocs_core.features import Features
 from rlocs_core.interfaces import LocalFeature
+from rlocs_core.mapping import cache as cache_module
 from rlocs_core.mapping.cache import FeatureCache, feature_cache_identity, source_digest
 
 
@@ -31,6 +32,17 @@ def test_cache_round_trip_and_keys(tmp_path):
     assert other_params.load(image) is None, "other params must not share entries"
     os.utime(image, ns=(1, 1))
     assert cache.load(image) is None, "a modified image must not reuse old features"
+
+
+def test_entries_of_another_cache_format_are_not_read(tmp_path, monkeypatch):
+    """Format 1 entries held no part arrays: under format 2 they are never looked up."""
+    image = tmp_path / "a.png"
+    image.write_bytes(b"pixels")
+    identity = {"plugin": "sift", "params": {}}
+    monkeypatch.setattr(cache_module, "CACHE_FORMAT", 1)
+    FeatureCache(tmp_path / "cache", identity).store(image, features())
+    monkeypatch.undo()
+    assert FeatureCache(tmp_path / "cache", identity).load(image) is None
 
 
 def test_damaged_cache_entry_is_recomputed_not_trusted(tmp_path):

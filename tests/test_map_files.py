@@ -9,7 +9,13 @@ import pytest
 
 from rlocs_core.errors import InputError
 from rlocs_core.execution.outputs import MARKER
-from rlocs_core.maps.storage import FILES_KEY, MANIFEST, RECIPE_SNAPSHOT, load_map
+from rlocs_core.maps.storage import (
+    FILES_KEY,
+    MANIFEST,
+    MAP_FORMAT_VERSION,
+    RECIPE_SNAPSHOT,
+    load_map,
+)
 
 
 @pytest.fixture(scope="module")
@@ -85,3 +91,18 @@ def test_garbage_in_text_and_archive_files_is_named(without_sizes):
     for relative in map_files(without_sizes):
         if relative.endswith((".txt", ".npz", ".json")):
             assert_named(without_sizes, relative, garbage_of_the_same_size)
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_map_of_an_older_format_asks_for_a_rebuild(damaged_map, version):
+    """Format 3 kept the parts of hybrid features as descriptor columns: its maps, like
+    format 2's, are rebuilt, not misread."""
+    manifest = damaged_map / MANIFEST
+    original = manifest.read_bytes()
+    manifest.write_text(json.dumps({**json.loads(original), "format_version": version}))
+    try:
+        with pytest.raises(InputError, match=f"map format {version} is not "
+                           f"{MAP_FORMAT_VERSION}; rebuild the map with this version of rlocs"):
+            load_map(damaged_map)
+    finally:
+        manifest.write_bytes(original)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rlocs_core.config.settings import RefinementSettings
+from rlocs_core.features import Features
 from rlocs_core.geometry import Pose
 from rlocs_core.interfaces import ObservationFilter, PoseSolver
 from rlocs_core.localization.candidates import solve
@@ -46,6 +47,9 @@ class Refiner:
         self.min_inliers = min_inliers
         self.source_image, self.source_keypoint, self.point_of = scene_map.point_sources(
             settings.point_descriptors)
+        # For features made of parts (hybrid), the part of each descriptor row: a query
+        # keypoint is matched only with descriptors of its own part.
+        self.part_of = scene_map.parts_at(self.source_image, self.source_keypoint)
 
     def refine(self, query: Query, start: PoseFit) -> RefinementOutcome:
         start_uncertainty = self._uncertainty(query, start)
@@ -83,14 +87,35 @@ class Refiner:
         return solve(self.solver, query, kept, self.map), len(selected), len(matches), len(kept)
 
     def _match(self, query: Query, pose: Pose, rows: np.ndarray) -> Correspondences:
-        """KNN of the query's descriptors against the selected descriptor rows: guided by
-        the current pose when ``search_radius_px`` is set, else over all of them."""
+        """KNN of the query's descriptors against the selected descriptor rows, part by
+        part for features made of parts."""
         descriptors = self.map.descriptors_at(self.source_image[rows], self.source_keypoint[rows])
-        point_of = self.point_of[rows]
+        if self.part_of is None:
+            return self._match_rows(query, query.features, pose, descriptors, self.point_of[rows])
+        if query.features.part is None:
+            raise ValueError("the map's features have parts, the query's none")
+        found = []
+        for part in np.unique(self.part_of[rows]):
+            keypoints = np.flatnonzero(query.features.part == part)
+            mine = self.part_of[rows] == part
+            matches = self._match_rows(query, query.features.subset(keypoints), pose,
+                                       descriptors[mine], self.point_of[rows][mine])
+            found.append(Correspondences(keypoints[matches.keypoints], matches.points))
+        if not found:
+            return Correspondences.empty()
+        keypoints = np.concatenate([c.keypoints for c in found])
+        points = np.concatenate([c.points for c in found])
+        order = np.argsort(keypoints, kind="stable")  # keypoint order, as for one part
+        return Correspondences(keypoints[order], points[order])
+
+    def _match_rows(self, query: Query, features: Features, pose: Pose,
+                    descriptors: np.ndarray, point_of: np.ndarray) -> Correspondences:
+        """KNN of ``features`` against ``descriptors``: guided by the current pose when
+        ``search_radius_px`` is set, else over all of them."""
         radius = self.settings.search_radius_px
         if radius is None:
-            return knn_match(query.features.descriptors, descriptors, point_of,
+            return knn_match(features.descriptors, descriptors, point_of,
                              self.settings.ratio_threshold)
         projections = query.camera.project(pose.transform(self.map.points3d[point_of]))
-        return guided_match(query.features.keypoints, query.features.descriptors, projections,
+        return guided_match(features.keypoints, features.descriptors, projections,
                             descriptors, point_of, radius, self.settings.ratio_threshold)

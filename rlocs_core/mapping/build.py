@@ -109,7 +109,7 @@ def build_map(
         point_ids=points.point_ids,
         point_attributes=attributes,
         global_state=components.global_descriptor.state(),
-        manifest=_manifest(recipe, session, components, len(points.points3d)),
+        manifest=_manifest(recipe, session, components, features, len(points.points3d)),
         recipe_yaml=snapshot_to_yaml(recipe_snapshot(recipe, registry)),
     )
     with atomic_directory(Path(out_dir), [mapping_dir]) as staging:
@@ -309,8 +309,11 @@ def _drop_points(points: TriangulatedPoints, attributes: dict[str, np.ndarray],
 
 
 def _manifest(
-    recipe: Recipe, session: Session, components: Components, num_points: int
+    recipe: Recipe, session: Session, components: Components, features: dict[str, Features],
+    num_points: int,
 ) -> MapManifest:
+    # One extractor made every image's features: the first says whether they have parts.
+    first = next(iter(features.values()), None)
     return MapManifest.model_validate({
         "rlocs_version": __version__,
         "recipe": recipe.name,
@@ -318,6 +321,7 @@ def _manifest(
         "num_images": len(session.images),
         "num_points": num_points,
         "descriptor_dtype": recipe.mapping.descriptor_dtype,
+        "part_widths": None if first is None else first.part_widths,
         **components.identities,
         "segmenter": components.identities.get("segmenter"),
     })

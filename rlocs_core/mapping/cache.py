@@ -3,8 +3,8 @@
 An entry is keyed by the image file (path, size, modification time) and by everything the
 features depend on: the plugin, its package and version, its params, a digest of the
 source of its module (an edited plugin in a checkout keeps its version number) and the
-identity of its weights. Entries carry a checksum; a damaged one is recomputed, with a
-``DamagedCacheWarning``.
+identity of its weights, and by the entries' own format. Entries carry a checksum; a
+damaged one is recomputed, with a ``DamagedCacheWarning``.
 """
 
 from __future__ import annotations
@@ -24,6 +24,10 @@ from rlocs_core.interfaces import Plugin
 from rlocs_core.registry.digests import source_digest
 
 _ARRAYS = ("keypoints", "scores", "descriptors")
+# The arrays of features made of parts (``Features.part``), stored where they are set.
+_PART_ARRAYS = ("part", "part_widths")
+# Part of every entry's key: 2 added the part arrays, so entries of 1 are never read.
+CACHE_FORMAT = 2
 
 
 def default_cache_dir() -> Path:
@@ -43,7 +47,9 @@ def feature_cache_identity(plugin: Plugin, identity: dict[str, Any]) -> dict[str
 
 def _checksum(arrays: dict[str, np.ndarray], metric: str) -> str:
     digest = hashlib.sha256(metric.encode())
-    for name in _ARRAYS:
+    for name in (*_ARRAYS, *_PART_ARRAYS):
+        if name not in arrays:
+            continue
         array = np.ascontiguousarray(arrays[name])
         digest.update(f"{name}|{array.dtype.str}|{array.shape}".encode())
         digest.update(array.tobytes())
@@ -54,8 +60,9 @@ class FeatureCache:
     """Features of one extractor configuration; ``None`` root disables caching."""
 
     def __init__(self, root: Path | None, identity: dict[str, Any]) -> None:
+        key = {"cache_format": CACHE_FORMAT, **identity}
         digest = hashlib.sha256(
-            json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()[:20]
+            json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:20]
         self.directory = None if root is None else Path(root) / identity["plugin"] / digest
 
     @classmethod
@@ -79,11 +86,15 @@ class FeatureCache:
             return None
         try:
             with np.load(entry) as data:
-                arrays = {name: data[name] for name in _ARRAYS}
+                names = [*_ARRAYS, *(name for name in _PART_ARRAYS if name in data.files)]
+                arrays = {name: data[name] for name in names}
                 metric, checksum = str(data["metric"]), str(data["checksum"])
             if checksum != _checksum(arrays, metric):
                 raise ValueError("checksum mismatch")
-            return Features(*(arrays[name] for name in _ARRAYS), DescriptorMetric(metric))
+            widths = arrays.get("part_widths")
+            return Features(*(arrays[name] for name in _ARRAYS), DescriptorMetric(metric),
+                            part=arrays.get("part"),
+                            part_widths=None if widths is None else tuple(widths.tolist()))
         except Exception as error:  # zip, numpy and enum errors alike: never trust it
             warnings.warn(f"feature cache entry {entry} for {image_path} is damaged ({error}); "
                           "recomputing it", DamagedCacheWarning, stacklevel=2)
@@ -99,6 +110,8 @@ class FeatureCache:
         temporary = entry.with_name(f".{entry.stem}.tmp-{os.getpid()}.npz")
         arrays = {"keypoints": features.keypoints, "scores": features.scores,
                   "descriptors": features.descriptors}
+        if features.part is not None:
+            arrays.update(part=features.part, part_widths=np.asarray(features.part_widths))
         np.savez(temporary, **arrays, metric=features.metric.value,
                  checksum=_checksum(arrays, features.metric.value))
         os.replace(temporary, entry)

@@ -10,7 +10,7 @@ them. The format version and the file sizes are the storage's (:mod:`rlocs_core.
 from __future__ import annotations
 
 import itertools
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, model_validator
 
@@ -42,6 +42,9 @@ class MapManifest(BaseModel):
     num_images: StrictInt
     num_points: StrictInt
     descriptor_dtype: Literal["float32", "float16"]
+    # The descriptor widths of the local feature's parts (``Features.part_widths``), or None
+    # for features without parts; a map with parts keeps each keypoint's in keypoint_parts.npz.
+    part_widths: tuple[Annotated[StrictInt, Field(ge=1)], ...] | None
     local_feature: ComponentRecord
     matcher: ComponentRecord
     global_descriptor: ComponentRecord

@@ -37,16 +37,28 @@ class FeatureFiles:
     image_size: tuple[int, int]
 
 
+@dataclass(frozen=True, eq=False)
+class KeypointParts:
+    """The parts of a map's features made of parts (``Features.part``): per image the part
+    of each keypoint, and the parts' descriptor widths."""
+
+    part: dict[str, np.ndarray]
+    widths: tuple[int, ...]
+
+
 class MapFeatures(Mapping[str, Features]):
     """``Mapping[image name, Features]`` over a map's feature files, float32 on access.
+    Scores and parts, being small, are held in memory.
 
     Safe to use from several threads (the service's pool shares one map).
     """
 
     def __init__(self, files: dict[str, FeatureFiles], scores: dict[str, np.ndarray],
-                 dimension: int, dtype: np.dtype, images_kept: int = IMAGES_KEPT) -> None:
+                 dimension: int, dtype: np.dtype, parts: KeypointParts | None = None,
+                 images_kept: int = IMAGES_KEPT) -> None:
         self._files = files
         self._scores = scores
+        self.parts = parts
         self.dimension = dimension
         self.dtype = np.dtype(dtype)
         self._kept: OrderedDict[str, Features] = OrderedDict()
@@ -81,6 +93,11 @@ class MapFeatures(Mapping[str, Features]):
         """The number of keypoints of image ``name``, without reading its files."""
         return self._files[name].count
 
+    def part_of(self, name: str) -> np.ndarray | None:
+        """The part of each keypoint of image ``name`` (None for features without parts),
+        without reading its files."""
+        return None if self.parts is None else self.parts.part[name]
+
     def descriptor_rows(self, name: str, rows: np.ndarray) -> np.ndarray:
         """(len(rows), D) float32: rows of image ``name``'s descriptors, read alone."""
         with self._lock:
@@ -98,7 +115,9 @@ class MapFeatures(Mapping[str, Features]):
         keypoints = np.fromfile(files.keypoints, np.float32).reshape(files.count, 2)
         descriptors = np.fromfile(files.descriptors, self.dtype).reshape(
             files.count, self.dimension).astype(np.float32, copy=False)
-        return Features(keypoints, self._scores[name], descriptors, image_size=files.image_size)
+        return Features(keypoints, self._scores[name], descriptors, image_size=files.image_size,
+                        part=self.part_of(name),
+                        part_widths=None if self.parts is None else self.parts.widths)
 
 
 def feature_dimension(features: Mapping[str, Features]) -> int:
@@ -113,12 +132,31 @@ def descriptors_at(features: Mapping[str, Features], names: Sequence[str],
                    image_index: np.ndarray, keypoint_index: np.ndarray) -> np.ndarray:
     """(M, D) float32: descriptor ``keypoint_index[m]`` of image ``names[image_index[m]]``."""
     out = np.empty((len(image_index), feature_dimension(features)), np.float32)
-    order = np.argsort(image_index, kind="stable")
-    bounds = np.searchsorted(image_index[order], np.arange(len(names) + 1))
-    for i in np.flatnonzero(np.diff(bounds)):
-        rows = order[bounds[i] : bounds[i + 1]]
+    for i, rows in _by_image(image_index, len(names)):
         out[rows] = _rows(features, names[i], keypoint_index[rows])
     return out
+
+
+def parts_at(features: Mapping[str, Features], names: Sequence[str],
+             image_index: np.ndarray, keypoint_index: np.ndarray) -> np.ndarray | None:
+    """(M,) the part of keypoint ``keypoint_index[m]`` of image ``names[image_index[m]]``;
+    None for features without parts."""
+    part_of = (features.part_of if isinstance(features, MapFeatures)
+               else lambda name: features[name].part)
+    if not names or part_of(names[0]) is None:
+        return None
+    out = np.empty(len(image_index), np.int64)
+    for i, rows in _by_image(image_index, len(names)):
+        out[rows] = part_of(names[i])[keypoint_index[rows]]
+    return out
+
+
+def _by_image(image_index: np.ndarray, num_images: int) -> Iterator[tuple[int, np.ndarray]]:
+    """(image i, the positions m where ``image_index[m] == i``) for every image present."""
+    order = np.argsort(image_index, kind="stable")
+    bounds = np.searchsorted(image_index[order], np.arange(num_images + 1))
+    for i in np.flatnonzero(np.diff(bounds)):
+        yield int(i), order[bounds[i] : bounds[i + 1]]
 
 
 def _rows(features: Mapping[str, Features], name: str, rows: np.ndarray) -> np.ndarray:

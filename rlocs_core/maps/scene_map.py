@@ -15,7 +15,7 @@ from rlocs_core.features import Features
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.io.sessions import RecordKey
 from rlocs_core.maps.manifest import MapManifest
-from rlocs_core.maps.map_features import descriptors_at
+from rlocs_core.maps.map_features import descriptors_at, parts_at
 from rlocs_core.point_attributes import DESCRIPTOR_SOURCE
 
 
@@ -107,6 +107,12 @@ class SceneMap:
         loaded map reads just those rows."""
         return descriptors_at(self.features, [image.name for image in self.images],
                               image_index, keypoint_index)
+
+    def parts_at(self, image_index: np.ndarray, keypoint_index: np.ndarray) -> np.ndarray | None:
+        """(M,) int64: the part (``Features.part``) of keypoint ``keypoint_index[m]`` of image
+        ``image_index[m]``; None for features without parts."""
+        return parts_at(self.features, [image.name for image in self.images],
+                        image_index, keypoint_index)
 
     def point_descriptors(
         self, mode: Literal["medoid", "all"] = "medoid"

@@ -27,19 +27,23 @@ from rlocs_core.maps.manifest import MapManifest
 from rlocs_core.maps.map_features import (
     DESCRIPTOR_DTYPES,
     FeatureFiles,
+    KeypointParts,
     MapFeatures,
     feature_dimension,
 )
 from rlocs_core.maps.scene_map import MapImage, SceneMap
 from rlocs_core.point_attributes import TRACK_LENGTH
 
-# 2: cone_aperture_deg, semantic votes, descriptor_source; 3: tracks.npy, descriptor_dtype
-MAP_FORMAT_VERSION = 3
+# 2: cone_aperture_deg, semantic votes, descriptor_source; 3: tracks.npy, descriptor_dtype;
+# 4: the parts of hybrid features as keypoint_parts.npz and part_widths, not as columns
+MAP_FORMAT_VERSION = 4
 MANIFEST = Path("rlocs") / "manifest.json"
 RECIPE_SNAPSHOT = Path("rlocs") / "recipe.yaml"
 GLOBAL_STATE = Path("rlocs") / "global_descriptor_state.npz"
 POINT_ATTRIBUTES = Path("rlocs") / "point_attributes.npz"
 KEYPOINT_SCORES = Path("rlocs") / "keypoint_scores.npz"
+# Only for features made of parts (``Features.part``): the part of each keypoint, per image.
+KEYPOINT_PARTS = Path("rlocs") / "keypoint_parts.npz"
 # observations.txt as one binary array: kapture's parser builds a Python object per
 # observation, minutes and gigabytes for a city-scale map.
 TRACKS = Path("rlocs") / "tracks.npy"
@@ -124,6 +128,21 @@ def _save_features(scene_map: SceneMap, root: Path) -> None:
     # Keypoint scores have no kapture slot; keep them for re-ranking and filtering.
     np.savez(root / KEYPOINT_SCORES,
              **{image.name: scene_map.features[image.name].scores for image in scene_map.images})
+    if scene_map.manifest.part_widths is not None:
+        _save_parts(scene_map, root)
+
+
+def _save_parts(scene_map: SceneMap, root: Path) -> None:
+    """The keypoints' parts, which kapture has no slot for either."""
+    widths = scene_map.manifest.part_widths
+    parts = {}
+    for image in scene_map.images:
+        features = scene_map.features[image.name]
+        if features.part_widths != widths:
+            raise ValueError(f"the features of {image.name} have parts {features.part_widths}, "
+                             f"the map's manifest {widths}")
+        parts[image.name] = features.part
+    np.savez(root / KEYPOINT_PARTS, **parts)
 
 def _save_points(scene_map: SceneMap, root: Path) -> None:
     points = kapture.Points3d(np.hstack([scene_map.points3d, scene_map.colors.astype(np.float64)]))
@@ -161,8 +180,7 @@ def load_map(root: Path, features_in_memory: bool = False) -> SceneMap:
     if len(images) != manifest.num_images:
         raise _damaged(root, RECORDS_FILE, f"it lists {len(images)} images, the manifest "
                        f"{manifest.num_images}")
-    features: Mapping[str, Features] = _read_features(
-        root, manifest.local_feature.plugin, images)
+    features: Mapping[str, Features] = _read_features(root, manifest, images)
     points = _map_file(root, POINTS3D, lambda path: np.asarray(
         kcsv.points3d_from_file(str(path)), np.float64).reshape(-1, 6))
     if len(points) != manifest.num_points:
@@ -283,14 +301,17 @@ def _relative(root: Path, full_path: str) -> Path:
     return Path(full_path).relative_to(root)
 
 
-def _read_features(root: Path, keypoints_type: str, images: list[MapImage]) -> MapFeatures:
+def _read_features(root: Path, manifest: MapManifest, images: list[MapImage]) -> MapFeatures:
     """The features of every image, on disk; their counts are checked to agree by size."""
+    keypoints_type = manifest.local_feature.plugin
     keypoints_config = RECONSTRUCTION / "keypoints" / keypoints_type / "keypoints.txt"
     if _feature_config(root, keypoints_config, 3)[1] != 2:
         raise _damaged(root, keypoints_config, "keypoints must have 2 coordinates")
-    dtype, dimension = _feature_config(
-        root, RECONSTRUCTION / "descriptors" / keypoints_type / "descriptors.txt", 5,
-        DESCRIPTOR_DTYPES)
+    descriptors_config = RECONSTRUCTION / "descriptors" / keypoints_type / "descriptors.txt"
+    dtype, dimension = _feature_config(root, descriptors_config, 5, DESCRIPTOR_DTYPES)
+    if manifest.part_widths is not None and sum(manifest.part_widths) != dimension:
+        raise _disagree(root, MANIFEST, descriptors_config, f"parts of widths "
+                        f"{list(manifest.part_widths)} in descriptors of size {dimension}")
     scores = _map_file(root, KEYPOINT_SCORES, _read_npz)
     files = {}
     for image in images:
@@ -307,7 +328,23 @@ def _read_features(root: Path, keypoints_type: str, images: list[MapImage]) -> M
         # The kapture files keep no image size; the image's camera has it.
         files[image.name] = FeatureFiles(root / keypoints_file, root / descriptors_file, count,
                                          (image.camera.width, image.camera.height))
-    return MapFeatures(files, scores, dimension, dtype)
+    parts = None if manifest.part_widths is None else _read_parts(root, manifest.part_widths,
+                                                                  files)
+    return MapFeatures(files, scores, dimension, dtype, parts)
+
+
+def _read_parts(root: Path, widths: tuple[int, ...], files: dict[str, FeatureFiles]
+                ) -> KeypointParts:
+    """Each image's keypoint parts, checked against its keypoints and the parts' widths."""
+    stored = _map_file(root, KEYPOINT_PARTS, _read_npz)
+    for name, image_files in files.items():
+        part = stored.get(name)
+        if (part is None or part.shape != (image_files.count,) or part.dtype.kind not in "iu"
+                or (len(part) and not 0 <= part.min() <= part.max() < len(widths))):
+            raise _disagree(root, image_files.keypoints.relative_to(root), KEYPOINT_PARTS,
+                            f"{image_files.count} keypoints, not as many parts in "
+                            f"[0, {len(widths)})")
+    return KeypointParts({name: stored[name] for name in files}, widths)
 
 
 def _rows_in(root: Path, relative: Path, row_bytes: int) -> int:
