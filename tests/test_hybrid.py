@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from rlocs_core.config.settings import RefinementSettings
-from rlocs_core.errors import RecipeError
+from rlocs_core.errors import InputError, RecipeError
 from rlocs_core.features import Features
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.io.sessions import read_session, read_session_image
@@ -19,7 +19,7 @@ from rlocs_core.localization.refinement import Refiner
 from rlocs_core.mapping import build_map
 from rlocs_core.mapping.cache import FeatureCache
 from rlocs_core.maps.scene_map import MapImage, SceneMap
-from rlocs_core.maps.storage import load_map
+from rlocs_core.maps.storage import KEYPOINT_PARTS, load_map
 from rlocs_core.point_attributes import DESCRIPTOR_SOURCE, MAX_DISTANCE
 from rlocs_core.registry.discovery import default_registry
 from rlocs_core.registry.recipes import load_recipe
@@ -256,3 +256,14 @@ def test_hybrid_map_pools_both_parts(small_scene, tmp_path):
     inliers = winner.fit.correspondences.keypoints[winner.fit.inlier_mask]
     query_features = localizer.components.local_feature.extract(read_session_image(query))
     assert np.bincount(query_features.part[inliers], minlength=2).min() > 5
+    _check_a_wrong_parts_file_is_named(tmp_path / "map")
+
+
+def _check_a_wrong_parts_file_is_named(root):
+    """Parts out of range, in a file of the recorded size: named, not used."""
+    path = root / KEYPOINT_PARTS
+    with np.load(path) as data:
+        parts = {name: np.full_like(data[name], 7) for name in data.files}
+    np.savez(path, **parts)
+    with pytest.raises(InputError, match=r"keypoint_parts\.npz disagree .* parts in \[0, 2\)"):
+        load_map(root)

@@ -144,6 +144,7 @@ def _save_parts(scene_map: SceneMap, root: Path) -> None:
         parts[image.name] = features.part
     np.savez(root / KEYPOINT_PARTS, **parts)
 
+
 def _save_points(scene_map: SceneMap, root: Path) -> None:
     points = kapture.Points3d(np.hstack([scene_map.points3d, scene_map.colors.astype(np.float64)]))
     kcsv.points3d_to_file(str(root / POINTS3D), points)
