@@ -52,6 +52,7 @@ from local_features import use_shared_weights
 
 from rlocs_core.datasets.night import NIGHT_FAMILY, NIGHT_PRESETS
 from rlocs_core.evaluation.recall import QueryError
+from rlocs_core.localization.escalation import STEPS
 from rlocs_core.registry.recipes import recipe_snapshot
 
 PAVILION = REPO.parent / "shared" / "datasets" / "pavilion"
@@ -153,19 +154,39 @@ def _median(values: list[float]) -> float | None:
     return float(np.median(values)) if values else None
 
 
-def summary(runs: list[RecipeRun]) -> list[dict[str, Any]]:
+def escalation_row(recipe: str, scope: str, condition: str,
+                   group: list[RecipeRun]) -> dict[str, Any]:
+    """Per escalation step: the share of the queries of ``group`` that took it and their
+    mean seconds (``seconds.total`` of queries.json); the same for the plain path."""
+    records = [record for run in group for record in run.records]
+    row: dict[str, Any] = {"recipe": recipe, "scope": scope, "condition": condition,
+                           "queries": len(records)}
+    plain = [record for record in records if not record.get("escalation")]
+    for step, took in [("plain", plain), *((step, [r for r in records
+                                                    if step in r.get("escalation", [])])
+                                            for step in STEPS)]:
+        row[step] = {"share": 100.0 * len(took) / len(records),
+                     "seconds_per_query": _mean([r["seconds"]["total"] for r in took])}
+    return row
+
+
+def _mean(values: list[float]) -> float | None:
+    return float(np.mean(values)) if values else None
+
+
+def summary(runs: list[RecipeRun], make_row=summary_row) -> list[dict[str, Any]]:
     """Per recipe: a row per pavilion lighting; per Strecha condition a row pooled over the
-    scenes, then a row per scene."""
+    scenes, then a row per scene (each made by ``make_row``)."""
     rows = []
     for recipe in dict.fromkeys(run.recipe for run in runs):
         keyed = [(scene_and_condition(run), run) for run in runs if run.recipe == recipe]
-        rows += [summary_row(recipe, scene, condition, [run])
+        rows += [make_row(recipe, scene, condition, [run])
                  for (scene, condition), run in keyed if scene == "pavilion"]
         strecha = [(key, run) for key, run in keyed if key[0] != "pavilion"]
         for condition in dict.fromkeys(condition for (_, condition), _ in strecha):
             group = [(scene, run) for (scene, c), run in strecha if c == condition]
-            rows.append(summary_row(recipe, POOLED, condition, [run for _, run in group]))
-            rows += [summary_row(recipe, scene, condition, [run]) for scene, run in group]
+            rows.append(make_row(recipe, POOLED, condition, [run for _, run in group]))
+            rows += [make_row(recipe, scene, condition, [run]) for scene, run in group]
     return rows
 
 
@@ -184,6 +205,21 @@ def print_summary(rows: list[dict[str, Any]]) -> None:
               f"{_cell(row['median_position_error_m'], 3):>8}"
               f"{_cell(row['median_rotation_error_deg'], 2):>7}"
               f"{row['seconds_per_query']:>9.3f}")
+
+
+def print_escalation(rows: list[dict[str, Any]]) -> None:
+    """The share of queries per escalation step, with the mean seconds of those queries."""
+    print("\nescalation: % of queries that took each step (their mean s/query); 'plain': "
+          "no step")
+    width = max([10, *(len(row["recipe"]) + 2 for row in rows)])
+    steps = ["plain", *STEPS]
+    print(f"{'recipe':<{width}}{'scene':<15}{'condition':<10}{'n':>4}"
+          + "".join(f"{step:>22}" for step in steps))
+    for row in rows:
+        cells = "".join(f"{row[s]['share']:>12.1f} ({_cell(row[s]['seconds_per_query'], 2):>6})"
+                        for s in steps)
+        print(f"{row['recipe']:<{width}}{row['scope']:<15}{row['condition']:<10}"
+              f"{row['queries']:>4}{cells}")
 
 
 def _cell(value: float | None, digits: int) -> str:
@@ -234,6 +270,8 @@ def main() -> None:
     print_runs(runs, STAGES)
     rows = summary(runs)
     print_summary(rows)
+    escalation = summary(runs, escalation_row)
+    print_escalation(escalation)
     found = [miss for run in runs for miss in misses(run)]
     print_misses(found)
     presets = sorted({c for run in runs if (c := scene_and_condition(run)[1]) in NIGHT_PRESETS})
@@ -242,7 +280,8 @@ def main() -> None:
         "recipe_snapshots": [recipe_snapshot(recipe) for recipe in load_recipes(args.recipes)],
         "night_presets": {name: NIGHT_PRESETS[name].model_dump(mode="json")
                           for name in presets},
-        "summary": rows, "misses": found, "results": [run_json(run) for run in runs]})
+        "summary": rows, "escalation": escalation, "misses": found,
+        "results": [run_json(run) for run in runs]})
 
 
 if __name__ == "__main__":

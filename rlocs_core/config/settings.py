@@ -6,7 +6,7 @@ nor pluggy, so reading settings costs a pydantic import and nothing else.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import (
     BaseModel,
@@ -114,12 +114,67 @@ class RefinementSettings(StrictModel):
         return fractions
 
 
+class ConditioningSettings(StrictModel):
+    """Escalation step 1: a dark or noisy query is extracted with night parameters."""
+
+    enabled: bool = False
+    max_luminance: float = Field(
+        20.0, ge=0.0, le=255.0, description="condition a query whose median grey level (0-255) "
+        "is at most this")
+    min_noise: float = Field(
+        4.5, gt=0.0, description="condition a query whose estimated noise (standard "
+        "deviation, grey levels; rlocs_core.localization.conditioning) is at least this")
+    plugin: str | None = Field(
+        None, description="the local feature plugin to condition with; it must be the "
+        "recipe's local_feature plugin, so that its descriptors match the map's (null: that "
+        "plugin)")
+    params: dict[str, Any] = Field(
+        default_factory=dict, description="laid over local_feature.params for a conditioned "
+        "query: detection and pre-processing only (for sift: clahe, contrast_threshold, "
+        "max_keypoints), never what changes descriptors")
+
+
+class MoreCandidatesSettings(StrictModel):
+    """Escalation step 2: more retrieved candidates when the first give no verified pose."""
+
+    enabled: bool = False
+    top_k: PositiveInt = Field(
+        10, description="candidates in all; the new ones are matched, then the coarse stage "
+        "re-runs over every candidate")
+
+
+class GrowSettings(StrictModel):
+    """Escalation step 3: grow a weak candidate pose by Module IV's guided 2D-3D matching."""
+
+    enabled: bool = False
+    min_seed_inliers: PositiveInt = Field(
+        6, description="the best candidate pose must have at least this many PnP inliers to "
+        "be grown")
+    max_iterations: PositiveInt = Field(
+        3, description="guided matching passes from the latest pose")
+    max_position_m: PositiveFloat = Field(
+        0.05, description="accept a grown pose only if its Monte-Carlo position spread is at "
+        "most this")
+    max_rotation_deg: PositiveFloat = Field(
+        0.5, description="and its Monte-Carlo rotation spread at most this")
+
+
+class EscalationSettings(StrictModel):
+    """More work for a query that needs it, from cheap to dear (docs/night.md); a query
+    that none of the triggers fires on takes the plain path."""
+
+    conditioning: ConditioningSettings = Field(default_factory=ConditioningSettings)
+    more_candidates: MoreCandidatesSettings = Field(default_factory=MoreCandidatesSettings)
+    grow: GrowSettings = Field(default_factory=GrowSettings)
+
+
 class LocalizationSettings(StrictModel):
     retrieval_top_k: PositiveInt = 3
     min_inliers: PositiveInt = 12
     match_triangulated_only: bool = True
     coarse: CoarseSettings = Field(default_factory=CoarseSettings)
     refinement: RefinementSettings = Field(default_factory=RefinementSettings)
+    escalation: EscalationSettings = Field(default_factory=EscalationSettings)
 
 
 class EvaluationSettings(StrictModel):

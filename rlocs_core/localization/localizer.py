@@ -12,10 +12,12 @@ import numpy as np
 from rlocs_core.config.recipe import Recipe
 from rlocs_core.errors import InputError
 from rlocs_core.geometry import Camera
+from rlocs_core.interfaces import LocalFeature
 from rlocs_core.io.images import check_image_size, read_image
 from rlocs_core.io.sessions import SessionImage
 from rlocs_core.localization.candidates import CandidateMatcher, Retriever
 from rlocs_core.localization.coarse import coarse_pose
+from rlocs_core.localization.escalation import Escalation
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Failure, Inliers, PoseFit, QueryResult
 from rlocs_core.localization.refinement import Refiner
@@ -85,6 +87,8 @@ class Localizer:
                                 self.components.observation_filters,
                                 self.components.pose_solver, self.settings.min_inliers)
                         if self.settings.refinement.enabled else None)
+        self.escalation = Escalation(scene_map, recipe, self.components, self.retriever,
+                                     self.candidate_matcher, self.refiner, registry)
 
     def localize_file(self, image: SessionImage) -> QueryResult:
         """Localize an image on disk; ``seconds`` covers reading the file too."""
@@ -102,6 +106,7 @@ class Localizer:
         the camera's is an ``InputError``: its intrinsics would not apply."""
         check_image_size(pixels, camera, name)
         seconds: dict[str, float] = {}
+        steps: list[str] = []
 
         def timed(stage: str, step: Callable[[], T]) -> T:
             clock = time.perf_counter()
@@ -109,7 +114,8 @@ class Localizer:
             seconds[stage] = seconds.get(stage, 0.0) + time.perf_counter() - clock
             return value
 
-        query = timed("extraction", lambda: self._query(name, pixels, camera, timed))
+        feature = self.escalation.feature_for(pixels, steps, timed)
+        query = timed("extraction", lambda: self._query(name, pixels, camera, feature, timed))
         descriptor = timed("retrieval", lambda: self.components.global_descriptor.describe_named(
             name, pixels))
         candidates = timed("retrieval", lambda: self.retriever.retrieve(
@@ -119,14 +125,18 @@ class Localizer:
                 query, c, self.components.observation_filters))
         coarse = timed("pose", lambda: coarse_pose(query, candidates, self.settings.coarse,
                                                    self.components.pose_solver, self.map))
+        if coarse.fit is None:
+            candidates, coarse = self.escalation.escalate(query, descriptor, candidates, coarse,
+                                                          steps, timed)
         result = QueryResult(name, None, coarse.failure, candidates, coarse.reranked,
-                             coarse.winning_cluster, seconds=seconds)
+                             coarse.winning_cluster, seconds=seconds, escalation=steps)
         if coarse.fit is not None:
             self._finish(result, query, coarse.fit, timed)
         return result
 
-    def _query(self, name: str, pixels: np.ndarray, camera: Camera, timed) -> Query:
-        features = self.components.local_feature.extract(pixels)
+    def _query(self, name: str, pixels: np.ndarray, camera: Camera, feature: LocalFeature,
+               timed) -> Query:
+        features = feature.extract(pixels)
         features = features.with_image_size(pixels.shape[1], pixels.shape[0])
         labels = None
         segmenter = self.components.segmenter

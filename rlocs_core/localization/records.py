@@ -168,6 +168,8 @@ class QueryResult:
     """The answer for one query, with what a user needs to understand it.
 
     ``failure`` says why a query is not localized (:class:`Failure`); None when it is.
+    ``escalation`` names the escalation steps the query took (``localization.escalation``:
+    ``conditioned``, ``more_candidates``, ``grown``), empty for the plain path.
     """
 
     name: str
@@ -184,6 +186,7 @@ class QueryResult:
     uncertainty: Uncertainty | None = None
     inliers: Inliers | None = None
     seconds: dict[str, float] = field(default_factory=dict)
+    escalation: list[str] = field(default_factory=list)  # the steps taken, in order
 
     @property
     def localized(self) -> bool:
@@ -212,6 +215,7 @@ class QueryResult:
             "uncertainty": _optional_json(self.uncertainty),
             "inliers": _optional_json(self.inliers),
             "seconds": self.seconds,
+            "escalation": self.escalation,
         }
 
 

@@ -52,13 +52,13 @@ class Refiner:
         self.part_of = scene_map.parts_at(self.source_image, self.source_keypoint)
 
     def refine(self, query: Query, start: PoseFit) -> RefinementOutcome:
-        start_uncertainty = self._uncertainty(query, start)
+        start_uncertainty = self.uncertainty(query, start)
         best, best_uncertainty, iterations = start, start_uncertainty, []
         for index in range(1, self.settings.max_iterations + 1):
             clock = time.perf_counter()
             fit, selected, matched, filtered = self._iterate(query, best.cam_from_world, index)
             usable = fit is not None and fit.num_inliers >= self.min_inliers
-            uncertainty = self._uncertainty(query, fit) if usable else None
+            uncertainty = self.uncertainty(query, fit) if usable else None
             accepted = uncertainty is not None and uncertainty.score < best_uncertainty.score
             iterations.append(Iteration(index, selected, matched, filtered,
                                         fit.num_inliers if fit else 0, uncertainty, accepted,
@@ -68,11 +68,17 @@ class Refiner:
             best, best_uncertainty = fit, uncertainty
         return RefinementOutcome(best, start_uncertainty, best_uncertainty, iterations)
 
-    def _uncertainty(self, query: Query, fit: PoseFit) -> Uncertainty:
+    def uncertainty(self, query: Query, fit: PoseFit) -> Uncertainty:
+        """The Monte-Carlo spread of sub-poses around ``fit``'s pose."""
         # The same seed for every pose: the spreads compared differ by the poses and their
         # matches, not by which random subsets happened to be drawn.
         rng = np.random.default_rng(self.settings.seed)
         return pose_uncertainty(fit, query, self.solver, self.map, self.settings, rng)
+
+    def guided_fit(self, query: Query, pose: Pose, index: int) -> PoseFit | None:
+        """One pass of Module IV from ``pose`` (pass ``index`` of the filters): the
+        solver's fit on the guided matches, or None."""
+        return self._iterate(query, pose, index)[0]
 
     def _iterate(self, query: Query, pose: Pose,
                  index: int) -> tuple[PoseFit | None, int, int, int]:

@@ -94,6 +94,9 @@ class LocalizeResponse(PoseFields):
     seconds: dict[str, float] = Field(
         description="per stage: read (decoding the upload), extraction, retrieval, matching, "
         "pose, refinement, total; queue: waiting for a worker (not part of total)")
+    escalation: list[str] = Field(
+        description="the escalation steps the query took, in order (conditioned, "
+        "more_candidates, grown); empty on the plain path")
     inliers: InliersRecord | None = Field(
         description="the returned pose's inliers; null when not localized")
     inlier_points3d: list[Vector3] | None = Field(

@@ -1,0 +1,141 @@
+"""Escalation: more work for a query that needs it, from cheap to dear (issue 18).
+
+A query whose statistics say it is dark or noisy is extracted with the recipe's night
+parameters (``conditioned``); when the first candidates give no verified pose, more are
+retrieved and the coarse stage re-runs over all of them (``more_candidates``); when there is
+still no pose, the best candidate's weak pose is grown by Module IV's guided 2D-3D matching
+and kept only if it converges with enough inliers and a small Monte-Carlo spread (``grown``).
+A query no trigger fires on takes the plain path, at its plain cost. Each step a query took is
+recorded, in order, in ``QueryResult.escalation``. Triggers and thresholds: docs/night.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TypeVar
+
+import numpy as np
+
+from rlocs_core.config.recipe import COMPONENT_KINDS, Recipe
+from rlocs_core.config.settings import EscalationSettings, LocalizationSettings
+from rlocs_core.errors import InputError
+from rlocs_core.interfaces import LocalFeature
+from rlocs_core.localization.candidates import CandidateMatcher, Retriever
+from rlocs_core.localization.coarse import CoarseOutcome, coarse_pose
+from rlocs_core.localization.conditioning import needs_conditioning, query_statistics
+from rlocs_core.localization.query import Query
+from rlocs_core.localization.records import Candidate, Failure, PoseFit
+from rlocs_core.localization.refinement import Refiner
+from rlocs_core.maps.scene_map import SceneMap
+from rlocs_core.registry.components import Components
+from rlocs_core.registry.discovery import Registry, default_registry
+
+CONDITIONED, MORE_CANDIDATES, GROWN = "conditioned", "more_candidates", "grown"
+STEPS = (CONDITIONED, MORE_CANDIDATES, GROWN)
+# The coarse failures that mean "no candidate gave a pose": more candidates may.
+_NO_CANDIDATE_POSE = (Failure.NO_MATCHES, Failure.NO_CANDIDATE_POSE, Failure.ALL_CANDIDATES_NOISE)
+T = TypeVar("T")
+Timed = Callable[[str, Callable[[], T]], T]
+
+
+def conditioned_feature(recipe: Recipe, registry: Registry | None = None) -> LocalFeature | None:
+    """The local feature a conditioned query is extracted with (None: conditioning off).
+
+    Its descriptors are compared with the map's, so it must be the recipe's own plugin; its
+    params are the recipe's with the conditioning ``params`` laid over them.
+    """
+    settings = recipe.localization.escalation.conditioning
+    if not settings.enabled:
+        return None
+    feature = recipe.local_feature
+    plugin = settings.plugin or feature.plugin
+    if plugin != feature.plugin:
+        raise InputError(
+            f"localization.escalation.conditioning.plugin is {plugin!r}, but the recipe's "
+            f"local_feature is {feature.plugin!r}: a conditioned query's descriptors are "
+            "matched with the map's, so conditioning may only change the detection and "
+            f"pre-processing params of {feature.plugin!r}; remove `plugin:` or set it to "
+            f"{feature.plugin!r}")
+    return (registry or default_registry()).create(
+        COMPONENT_KINDS["local_feature"], plugin, {**feature.params, **settings.params},
+        "localization.escalation.conditioning.params")
+
+
+class Escalation:
+    """The escalation steps of one recipe on one map; its plugins are built once."""
+
+    def __init__(self, scene_map: SceneMap, recipe: Recipe, components: Components,
+                 retriever: Retriever, candidate_matcher: CandidateMatcher,
+                 refiner: Refiner | None, registry: Registry | None = None) -> None:
+        self.map = scene_map
+        self.localization: LocalizationSettings = recipe.localization
+        self.settings: EscalationSettings = recipe.localization.escalation
+        self.retriever = retriever
+        self.components = components
+        self.candidate_matcher = candidate_matcher
+        self.conditioned = conditioned_feature(recipe, registry)
+        grow = self.settings.grow.enabled
+        self.refiner = refiner if refiner is not None or not grow else Refiner(
+            scene_map, self.localization.refinement, components.observation_filters,
+            components.pose_solver, self.localization.min_inliers)
+
+    def feature_for(self, pixels: np.ndarray, steps: list[str], timed: Timed) -> LocalFeature:
+        """The conditioned feature for a dark or noisy query, else the recipe's."""
+        if self.conditioned is None:
+            return self.components.local_feature
+        statistics = timed("conditioning", lambda: query_statistics(pixels))
+        if not needs_conditioning(statistics, self.settings.conditioning):
+            return self.components.local_feature
+        steps.append(CONDITIONED)
+        return self.conditioned
+
+    def escalate(self, query: Query, descriptor: np.ndarray, candidates: list[Candidate],
+                 coarse: CoarseOutcome, steps: list[str],
+                 timed: Timed) -> tuple[list[Candidate], CoarseOutcome]:
+        """More candidates, then a grown pose, for a query whose coarse stage gave none."""
+        more = self.settings.more_candidates
+        if (more.enabled and coarse.failure in _NO_CANDIDATE_POSE
+                and len(candidates) < more.top_k):
+            steps.append(MORE_CANDIDATES)
+            candidates = timed(MORE_CANDIDATES, lambda: self._more(query, descriptor, candidates))
+            coarse = timed(MORE_CANDIDATES, lambda: coarse_pose(
+                query, candidates, self.localization.coarse, self.components.pose_solver,
+                self.map))
+        if coarse.fit is None and self.settings.grow.enabled:
+            grown = timed(GROWN, lambda: self._grow(query, candidates))
+            if grown is not None:
+                steps.append(GROWN)
+                coarse = CoarseOutcome(grown, None, None, coarse.reranked)
+        return candidates, coarse
+
+    def _more(self, query: Query, descriptor: np.ndarray,
+              candidates: list[Candidate]) -> list[Candidate]:
+        """The first ``top_k`` candidates: those held, then the new ones, matched now."""
+        held = {c.name for c in candidates}
+        found = self.retriever.retrieve(descriptor, self.settings.more_candidates.top_k)
+        new = [c for c in found if c.name not in held]
+        for candidate in new:
+            self.candidate_matcher.match(query, candidate, self.components.observation_filters)
+        return candidates + new
+
+    def _grow(self, query: Query, candidates: list[Candidate]) -> PoseFit | None:
+        """Guided matching from the best candidate's pose while its inliers grow; the pose
+        is kept only with ``min_inliers`` inliers and a spread within the thresholds."""
+        settings = self.settings.grow
+        seeds = [c for c in candidates if c.num_inliers >= settings.min_seed_inliers]
+        if not seeds:
+            return None
+        fit = max(seeds, key=lambda c: c.num_inliers).fit
+        for index in range(1, settings.max_iterations + 1):
+            grown = self.refiner.guided_fit(query, fit.cam_from_world, index)
+            if grown is None or grown.num_inliers <= fit.num_inliers:
+                break
+            fit = grown
+        if fit.num_inliers < self.localization.min_inliers:
+            return None
+        spread = self.refiner.uncertainty(query, fit)
+        if spread.position_m > settings.max_position_m or \
+                spread.rotation_deg > settings.max_rotation_deg:
+            return None
+        return fit
+

@@ -1,0 +1,103 @@
+"""Escalation (issue 18): the darkness/noise trigger, the conditioned feature's validation and
+the steps each query records in queries.json."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from rlocs_core.config.settings import ConditioningSettings
+from rlocs_core.errors import InputError
+from rlocs_core.geometry import Camera
+from rlocs_core.io.images import read_image
+from rlocs_core.io.sessions import read_session
+from rlocs_core.localization import Localizer
+from rlocs_core.localization.conditioning import needs_conditioning, query_statistics
+from rlocs_core.localization.escalation import conditioned_feature
+from rlocs_core.maps.scene_map import load_map
+from rlocs_core.registry.recipes import load_recipe
+from tests.conftest import DEFAULT_RECIPE, REPO
+
+NIGHT_ESCALATE = REPO / "recipes" / "night-escalate.yaml"
+
+
+def day_image(rng: np.random.Generator, size: int = 256) -> np.ndarray:
+    """A textured, well exposed RGB image: blurred random blobs and hard edges, no noise."""
+    blobs = cv2.GaussianBlur(rng.uniform(0, 255, (size, size)).astype(np.float32), (0, 0), 4)
+    blobs = (blobs - blobs.min()) / np.ptp(blobs) * 160 + 50
+    blobs[:, size // 2:] += 30  # an edge
+    grey = np.clip(blobs, 0, 255).astype(np.uint8)
+    return np.repeat(grey[..., None], 3, axis=2)
+
+
+def noisy(image: np.ndarray, gain: float, sigma: float, rng: np.random.Generator) -> np.ndarray:
+    grey = image[..., 0].astype(np.float32) * gain + rng.normal(0, sigma, image.shape[:2])
+    return np.repeat(np.clip(np.round(grey), 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+
+
+def test_a_dark_noisy_image_is_conditioned_and_a_day_image_is_not():
+    rng = np.random.default_rng(0)
+    day = day_image(rng)
+    settings = ConditioningSettings(enabled=True)
+    day_stats = query_statistics(day)
+    assert day_stats.luminance > 60 and day_stats.noise < 1.5
+    assert not needs_conditioning(day_stats, settings)
+    night = noisy(day, 0.08, 6.0, rng)
+    night_stats = query_statistics(night)
+    assert night_stats.luminance <= settings.max_luminance
+    assert needs_conditioning(night_stats, settings)
+
+
+def test_the_noise_estimate_reads_the_noise_under_the_texture():
+    rng = np.random.default_rng(1)
+    for sigma in (3.0, 8.0):
+        estimate = query_statistics(noisy(day_image(rng), 1.0, sigma, rng)).noise
+        assert estimate == pytest.approx(sigma, rel=0.2)
+    # Bright but noisy is conditioned too, by the noise alone.
+    bright_noisy = query_statistics(noisy(day_image(rng), 1.0, 8.0, rng))
+    assert needs_conditioning(bright_noisy, ConditioningSettings(enabled=True))
+
+
+def test_the_conditioned_feature_is_the_recipes_plugin_with_night_params():
+    recipe = load_recipe(NIGHT_ESCALATE)
+    feature = conditioned_feature(recipe)
+    assert type(feature).__name__ == "OpenCVSift"
+    assert feature.params.clahe and feature.params.max_keypoints == 8192
+    # What makes descriptors comparable with the map's stays the recipe's.
+    assert feature.params.root_sift == recipe.local_feature.params["root_sift"]
+    assert conditioned_feature(load_recipe(DEFAULT_RECIPE)) is None
+
+
+def test_conditioning_with_another_plugin_than_the_local_feature_is_refused():
+    recipe = load_recipe(NIGHT_ESCALATE, ["localization.escalation.conditioning.plugin=aliked"])
+    with pytest.raises(InputError, match=r"plugin is 'aliked'.*local_feature is 'sift'"):
+        conditioned_feature(recipe)
+
+
+def first_day_query(small_scene) -> tuple[str, np.ndarray, Camera]:
+    image = read_session(small_scene / "query_day", require_poses=False).images[0]
+    return image.name, read_image(image.path), image.camera
+
+
+def test_a_clean_query_takes_the_plain_path_with_the_same_pose(small_scene, small_map):
+    scene_map = load_map(small_map)
+    name, pixels, camera = first_day_query(small_scene)
+    plain = Localizer(scene_map, load_recipe(DEFAULT_RECIPE)).localize(name, pixels, camera)
+    escalating = Localizer(scene_map, load_recipe(NIGHT_ESCALATE)).localize(name, pixels, camera)
+    assert plain.localized and escalating.escalation == []
+    assert escalating.to_json()["escalation"] == []
+    assert np.array_equal(plain.cam_from_world.rotation, escalating.cam_from_world.rotation)
+    assert np.array_equal(plain.cam_from_world.translation, escalating.cam_from_world.translation)
+
+
+def test_queries_json_records_each_step_a_failing_query_took(small_scene, small_map):
+    localizer = Localizer(load_map(small_map), load_recipe(NIGHT_ESCALATE))
+    name, pixels, camera = first_day_query(small_scene)
+    static = np.random.default_rng(2).integers(0, 256, pixels.shape, dtype=np.uint8)
+    record = localizer.localize(name, static, camera).to_json()
+    # Pure noise: conditioned by its noise, then more candidates; nothing to grow, no pose.
+    assert record["escalation"] == ["conditioned", "more_candidates"]
+    assert not record["localized"]
+    assert len(record["candidates"]) == len(localizer.map.images)  # 8 < top_k 10
+    assert record["seconds"]["more_candidates"] > 0.0
