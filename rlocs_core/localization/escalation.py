@@ -95,7 +95,7 @@ class Escalation:
         """More candidates, then a grown pose, for a query whose coarse stage gave none."""
         more = self.settings.more_candidates
         if (more.enabled and coarse.failure in _NO_CANDIDATE_POSE
-                and len(candidates) < more.top_k):
+                and len(candidates) < min(more.top_k, len(self.map.images))):
             steps.append(MORE_CANDIDATES)
             candidates = timed(MORE_CANDIDATES, lambda: self._more(query, descriptor, candidates))
             coarse = timed(MORE_CANDIDATES, lambda: coarse_pose(
