@@ -434,4 +434,4 @@ def test_the_refiner_draws_the_same_subsets_for_every_pose():
     refiner = Refiner(scene_map, RefinementSettings(enabled=True, seed=3), [], solver(), 12)
     expected = pose_uncertainty(fit, query, solver(), scene_map, refiner.settings,
                                 np.random.default_rng(3))
-    assert refiner._uncertainty(query, fit) == expected == refiner._uncertainty(query, fit)
+    assert refiner.uncertainty(query, fit) == expected == refiner.uncertainty(query, fit)
