@@ -15,7 +15,7 @@ from rlocs_core.io.sessions import read_session
 from rlocs_core.localization import Localizer
 from rlocs_core.localization.conditioning import needs_conditioning, query_statistics
 from rlocs_core.localization.escalation import conditioned_feature
-from rlocs_core.maps.scene_map import load_map
+from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.recipes import load_recipe
 from tests.conftest import DEFAULT_RECIPE, REPO
 
