@@ -12,8 +12,10 @@ Two kinds of query set, as a field deployment meets them:
 Reported per recipe and condition (per scene, and pooled over the Strecha scenes): queries,
 returned poses, recall at (0.25 m, 2°) and at (0.05 m, 0.5°), precision (the share of
 returned poses within (0.25 m, 2°)), median errors of the returned poses and seconds per
-query; then, per query that misses (0.25 m, 2°), why: the ``failure`` of ``queries.json`` and
-each candidate's matches and inliers. Learned recipes read their weights from $RLOCS_WEIGHTS
+query; the share of queries that took each escalation step (``escalation`` of
+``queries.json``, docs/night.md) and their mean seconds; then, per query that misses
+(0.25 m, 2°), why: the ``failure`` of ``queries.json`` and each candidate's matches and
+inliers. Learned recipes read their weights from $RLOCS_WEIGHTS
 (../shared/weights when unset and present).
 
     .venv/bin/python benchmarks/night.py [--recipes default sift-night ...] [--quick]
