@@ -2,6 +2,12 @@
 
 When ../shared is there, a run that skipped a Strecha test fails: the accuracy tests must
 not go quiet on a machine that has their data. ``RLOCS_SHARED`` points elsewhere.
+
+The suite runs one thread per library (OpenMP, OpenBLAS, torch, OpenCV), subprocesses and
+Ray workers included: on the shared 2-core machine, idle threads spinning in k-means, BLAS
+and torch took twice the CPU time of a whole end-to-end run (docs/benchmarks.md, "Test
+suite"), and no test checks anything that depends on the thread count. A variable set in
+the environment (``OMP_NUM_THREADS=2 pytest``) is kept.
 """
 
 import os
@@ -10,6 +16,12 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+
+# Set before numpy, torch or OpenCV is first imported (nothing above imports them): the
+# libraries read these once, when loaded.
+for _variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                  "OPENCV_FOR_THREADS_NUM"):
+    os.environ.setdefault(_variable, "1")
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("RLOCS_SHARED", REPO.parent / "shared"))
@@ -104,18 +116,20 @@ def browser_page():
 
 
 @contextmanager
-def one_thread_per_library() -> Iterator[None]:
-    """One thread for BLAS, OpenMP, torch and OpenCV, as a Ray actor of one CPU computes.
-    Also for tests of small networks: idle threads spinning on a busy 2-core machine made
-    them 10x slower, and their results do not depend on the thread count."""
+def library_threads(count: int) -> Iterator[None]:
+    """``count`` threads for BLAS, OpenMP, torch and OpenCV within the block: one, as a Ray
+    actor of one CPU computes, or the libraries' default of one per core, as where the
+    suite's setting above is not in force. One also for tests of small networks, whatever
+    the environment says: idle threads spinning on a busy 2-core machine made them 10x
+    slower, and their results do not depend on the thread count."""
     import cv2
     import torch
     from threadpoolctl import threadpool_limits
 
     torch_threads, cv2_threads = torch.get_num_threads(), cv2.getNumThreads()
-    with threadpool_limits(1):
-        torch.set_num_threads(1)
-        cv2.setNumThreads(1)
+    with threadpool_limits(count):
+        torch.set_num_threads(count)
+        cv2.setNumThreads(count)
         try:
             yield
         finally:
@@ -125,6 +139,6 @@ def one_thread_per_library() -> Iterator[None]:
 
 @pytest.fixture
 def single_threaded() -> Iterator[None]:
-    """``one_thread_per_library`` around a test (``pytest.mark.usefixtures``)."""
-    with one_thread_per_library():
+    """``library_threads(1)`` around a test (``pytest.mark.usefixtures``)."""
+    with library_threads(1):
         yield

@@ -25,7 +25,7 @@ from rlocs_plugins.bisenetv2 import BiSeNetV2Params, BiSeNetV2Segmenter
 
 TABLE2 = sorted(CONFIGS_DIR.glob("bisenetv2-*.yaml"))
 #: (aspp, dcn, espcn, issa) of each shipped config: the rows of the paper's Table 2
-# Small networks on CPU: see tests/conftest.py, one_thread_per_library.
+# Small networks on CPU: see tests/conftest.py, library_threads.
 pytestmark = pytest.mark.usefixtures("single_threaded")
 
 ROWS = {"bisenetv2-baseline": (False, False, False, False),

@@ -17,7 +17,7 @@ from rlocs_core.testing.contracts import textured_image
 from rlocs_plugins.netvlad import NetVLAD, NetVladParams, load_netvlad
 from rlocs_plugins.networks.netvlad import NetVLADLayer, NetVLADNet
 
-# Small networks on CPU: see tests/conftest.py, one_thread_per_library.
+# Small networks on CPU: see tests/conftest.py, library_threads.
 pytestmark = pytest.mark.usefixtures("single_threaded")
 
 # (index in VGG16 `features`, in channels, out channels): the 13 convolutions to conv5_3

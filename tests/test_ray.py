@@ -3,12 +3,13 @@ results to the serial backend; tasks travel as plugin blueprints, not as built p
 
 The one difference: Ray runs each worker with one thread, and DenseVLAD's descriptors depend
 on the number of BLAS threads in their last bits, so the retrieval similarities of
-queries.json do too (poses do not, here). With one thread in this process as well, every
-file is identical."""
+queries.json do too (poses do not, here). With one thread in this process as well (the test
+suite's setting), every file is identical."""
 
 from __future__ import annotations
 
 import json
+import os
 import pickle
 import sys
 from typing import Any
@@ -31,7 +32,7 @@ from rlocs_core.mapping.extraction import FeatureExtraction
 from rlocs_core.registry.discovery import default_registry
 from rlocs_core.registry.recipes import load_recipe
 
-from .conftest import DEFAULT_RECIPE, one_thread_per_library
+from .conftest import DEFAULT_RECIPE, library_threads
 from .test_resume import assert_same_map, assert_same_results, without_timings
 
 RAY = ["execution.backend=ray", "execution.workers=2"]
@@ -89,13 +90,14 @@ def test_ray_gives_the_serial_map_and_results_bit_for_bit(local_ray, small_scene
     serial, queries = load_recipe(DEFAULT_RECIPE), small_scene / "query_day"
     run = localize_session(recipe, small_map, queries, tmp_path / "ray", show_progress=False)
     assert run.num_resumed == 0 and len(run.results) > 1
-    with one_thread_per_library():
+    with library_threads(1):
         localize_session(serial, small_map, queries, tmp_path / "serial-1", show_progress=False)
     assert_same_results(tmp_path / "ray", tmp_path / "serial-1", same_recipe=False)
 
-    # With this process's threads, DenseVLAD's query descriptors differ in the last bits (a
+    # With one thread per core, DenseVLAD's query descriptors differ in the last bits (a
     # BLAS reduction split another way), and so do the retrieval similarities; nothing else.
-    localize_session(serial, small_map, queries, tmp_path / "serial", show_progress=False)
+    with library_threads(os.cpu_count() or 1):
+        localize_session(serial, small_map, queries, tmp_path / "serial", show_progress=False)
     for name in (TRAJECTORIES, LTVL_RESULTS):
         assert (tmp_path / "ray" / name).read_bytes() == (tmp_path / "serial" / name).read_bytes()
     records = [json.loads((tmp_path / d / QUERY_RECORDS).read_text()) for d in ("ray", "serial")]

@@ -34,7 +34,7 @@ from rlocs_core.segmentation.training import (
 )
 from tests.conftest import SHARED
 
-# Small networks on CPU: see tests/conftest.py, one_thread_per_library.
+# Small networks on CPU: see tests/conftest.py, library_threads.
 pytestmark = pytest.mark.usefixtures("single_threaded")
 
 CITYSCAPES = SHARED / "datasets" / "cityscapes_sample"
