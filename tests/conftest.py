@@ -65,6 +65,14 @@ def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Co
 
 
 @pytest.fixture(scope="session")
+def strecha_cache(tmp_path_factory) -> Path:
+    """One feature cache for the end-to-end runs on the Strecha scenes. Entries are keyed by
+    the image and by everything its features depend on, so the runs with the same local
+    feature (the default recipe's SIFT, ALIKED with and without LightGlue) extract once."""
+    return tmp_path_factory.mktemp("strecha-cache")
+
+
+@pytest.fixture(scope="session")
 def small_scene(tmp_path_factory) -> Path:
     """A small synthetic street, rendered once per test session."""
     from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene

@@ -220,7 +220,8 @@ def test_the_cli_reports_a_bad_csv_without_a_traceback(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_trained_checkpoint_runs_end_to_end_with_whitening(trained, tmp_path, monkeypatch):
+def test_trained_checkpoint_runs_end_to_end_with_whitening(trained, strecha_cache, tmp_path,
+                                                           monkeypatch):
     """`rlocs run retrieval-resnet-gem-whiten` on fountain-P11 with the tiny checkpoint found
     through $RLOCS_WEIGHTS; the whitening learned at mapping time comes back from the map."""
     from rlocs_core.io.sessions import read_session, read_session_image
@@ -237,7 +238,7 @@ def test_trained_checkpoint_runs_end_to_end_with_whitening(trained, tmp_path, mo
     code = main(["--quiet", "run", "retrieval-resnet-gem-whiten", "--mapping",
                  str(scene / "mapping"), "--query", str(scene / "query"), "--ground-truth",
                  str(scene / "ground_truth" / "trajectories.txt"), "--out", str(out),
-                 "--cache", str(tmp_path / "cache"),
+                 "--cache", str(strecha_cache),
                  *[arg for o in overrides for arg in ("--set", o)]])
     assert code == 0
     assert {"whitening_mean", "whitening_projection"} <= set(np.load(out / "map" / GLOBAL_STATE))

@@ -15,14 +15,14 @@ from .conftest import DEFAULT_RECIPE, strecha_scene
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["fountain-P11", "Herz-Jesus-P8", "entry-P10"])
-def test_default_recipe_localizes_every_query(name, tmp_path):
+def test_default_recipe_localizes_every_query(name, strecha_cache, tmp_path):
     scene = strecha_scene(name)
     out = tmp_path / "out"
     code = main([
         "--quiet", "run", str(DEFAULT_RECIPE), "--mapping", str(scene / "mapping"),
         "--query", str(scene / "query"),
         "--ground-truth", str(scene / "ground_truth" / "trajectories.txt"),
-        "--out", str(out), "--cache", str(tmp_path / "cache"),
+        "--out", str(out), "--cache", str(strecha_cache),
     ])
     assert code == 0
     evaluation = json.loads((out / "evaluation.json").read_text())

@@ -4,8 +4,8 @@ within (0.25 m, 2°) (issue 7): R2D2, ALIKED, DISK, ALIKED + LightGlue, hybrid R
 Each recipe differs from the default only in its local feature and matcher. On this test's
 2 CPU cores the networks run at a smaller ``max_size`` (and R2D2 with naver's faster
 checkpoint) than the recipes ask; ``benchmarks/local_features.py`` measures the recipes
-clean and night-like. The feature cache is shared, so ALIKED's features serve ALIKED +
-LightGlue too.
+clean and night-like. The feature cache is the session's (``strecha_cache``), so ALIKED's
+features serve ALIKED + LightGlue too.
 """
 
 from __future__ import annotations
@@ -31,15 +31,10 @@ CPU_OVERRIDES = {
 }
 
 
-@pytest.fixture(scope="module")
-def feature_cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("learned-cache")
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("scene_name", SCENES)
 @pytest.mark.parametrize("recipe_name", list(CPU_OVERRIDES))
-def test_learned_recipe_localizes_every_query(recipe_name, scene_name, feature_cache, tmp_path,
+def test_learned_recipe_localizes_every_query(recipe_name, scene_name, strecha_cache, tmp_path,
                                               monkeypatch):
     scene = strecha_scene(scene_name)
     if not (SHARED / "weights").is_dir():
@@ -51,7 +46,7 @@ def test_learned_recipe_localizes_every_query(recipe_name, scene_name, feature_c
         "--quiet", "run", str(REPO / "recipes" / f"{recipe_name}.yaml"), *overrides,
         "--mapping", str(scene / "mapping"), "--query", str(scene / "query"),
         "--ground-truth", str(scene / "ground_truth" / "trajectories.txt"),
-        "--out", str(out), "--cache", str(feature_cache),
+        "--out", str(out), "--cache", str(strecha_cache),
     ]) == 0
     evaluation = json.loads((out / "evaluation.json").read_text())
     assert evaluation["num_localized"] == evaluation["num_queries"] > 0
