@@ -17,10 +17,11 @@ from pathlib import Path
 
 import pytest
 
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                    "OPENCV_FOR_THREADS_NUM")
 # Set before numpy, torch or OpenCV is first imported (nothing above imports them): the
 # libraries read these once, when loaded.
-for _variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                  "OPENCV_FOR_THREADS_NUM"):
+for _variable in THREAD_VARIABLES:
     os.environ.setdefault(_variable, "1")
 
 REPO = Path(__file__).resolve().parents[1]
