@@ -41,7 +41,7 @@ TINY = TrainingConfig(depth=18, dim=32, image_size=64, iterations=24, batch_size
 def threads_per_core():
     """One thread per core, the libraries' default, here and in the subprocesses, unlike the
     rest of the suite (conftest): the figures below were measured so, and these short
-    trainings take another path with other thread counts (one MKL thread: margin 0.35, not
+    trainings take another path with other thread counts (one MKL thread: margin 0.348, not
     0.55, in test_loss_falls_and_same_scene_descriptors_become_closer)."""
     count = os.cpu_count() or 1
     with pytest.MonkeyPatch.context() as patch, library_threads(count):
