@@ -6,8 +6,9 @@ not go quiet on a machine that has their data. ``RLOCS_SHARED`` points elsewhere
 The suite runs one thread per library (OpenMP, OpenBLAS, torch, OpenCV), subprocesses and
 Ray workers included: on the shared 2-core machine, idle threads spinning in k-means, BLAS
 and torch took twice the CPU time of a whole end-to-end run (docs/benchmarks.md, "Test
-suite"), and no test checks anything that depends on the thread count. A variable set in
-the environment (``OMP_NUM_THREADS=2 pytest``) is kept.
+suite"). Only the short trainings of test_retrieval_training check figures that depend on
+the thread count; they keep one thread per core. A variable set in the environment
+(``OMP_NUM_THREADS=2 pytest``) is kept.
 """
 
 import os
