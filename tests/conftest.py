@@ -3,12 +3,10 @@
 When ../shared is there, a run that skipped a Strecha test fails: the accuracy tests must
 not go quiet on a machine that has their data. ``RLOCS_SHARED`` points elsewhere.
 
-The suite runs one thread per library (OpenMP, OpenBLAS, torch, OpenCV), subprocesses and
-Ray workers included: on the shared 2-core machine, idle threads spinning in k-means, BLAS
-and torch took twice the CPU time of a whole end-to-end run (docs/benchmarks.md, "Test
-suite"). Only the short trainings of test_retrieval_training check figures that depend on
-the thread count; they keep one thread per core. A variable set in the environment
-(``OMP_NUM_THREADS=2 pytest``) is kept.
+The libraries keep their own thread counts (one per core): on an idle machine, as CI's,
+one thread per library made the suite half again as slow (docs/benchmarks.md, "Test
+suite"); on a busy one, ``OMP_NUM_THREADS=1 OPENCV_FOR_THREADS_NUM=1 make test`` saves the
+CPU that idle threads spin away.
 """
 
 import os
@@ -17,13 +15,6 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
-
-THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                    "OPENCV_FOR_THREADS_NUM")
-# Set before numpy, torch or OpenCV is first imported (nothing above imports them): the
-# libraries read these once, when loaded.
-for _variable in THREAD_VARIABLES:
-    os.environ.setdefault(_variable, "1")
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("RLOCS_SHARED", REPO.parent / "shared"))
@@ -128,8 +119,8 @@ def browser_page():
 @contextmanager
 def library_threads(count: int) -> Iterator[None]:
     """``count`` threads for BLAS, OpenMP, torch and OpenCV within the block: one, as a Ray
-    actor of one CPU computes, or the libraries' default of one per core, as where the
-    suite's setting above is not in force. One also for tests of small networks, whatever
+    actor of one CPU computes, or the libraries' default of one per core, whatever the
+    environment says. One also for tests of small networks, whatever
     the environment says: idle threads spinning on a busy 2-core machine made them 10x
     slower, and their results do not depend on the thread count."""
     import cv2

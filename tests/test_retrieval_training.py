@@ -31,23 +31,10 @@ from rlocs_core.retrieval.training.data import (
 from rlocs_core.retrieval.training.losses import ArcFaceHead
 from rlocs_core.retrieval.training.training import STATE_FILE, TrainingConfig, train
 
-from .conftest import REPO, THREAD_VARIABLES, library_threads, strecha_scene
+from .conftest import REPO, strecha_scene
 
 TINY = TrainingConfig(depth=18, dim=32, image_size=64, iterations=24, batch_size=12, lr=1e-3,
                       seed=0, device="cpu", checkpoint_every=24)
-
-
-@pytest.fixture(autouse=True, scope="module")
-def threads_per_core():
-    """One thread per core, the libraries' default, here and in the subprocesses, unlike the
-    rest of the suite (conftest): the figures below were measured so, and these short
-    trainings take another path with other thread counts (one MKL thread: margin 0.348, not
-    0.55, in test_loss_falls_and_same_scene_descriptors_become_closer)."""
-    count = os.cpu_count() or 1
-    with pytest.MonkeyPatch.context() as patch, library_threads(count):
-        for variable in THREAD_VARIABLES:
-            patch.setenv(variable, str(count))
-        yield
 
 
 @pytest.fixture(scope="module")
