@@ -1,11 +1,20 @@
 """Every learned local-feature recipe localizes every query of the three Strecha scenes
 within (0.25 m, 2°) (issue 7): R2D2, ALIKED, DISK, ALIKED + LightGlue, hybrid R2D2 + SIFT.
 
-Each recipe differs from the default only in its local feature and matcher. On this test's
-2 CPU cores the networks run at a smaller ``max_size`` (and R2D2 with naver's faster
-checkpoint) than the recipes ask; ``benchmarks/local_features.py`` measures the recipes
-clean and night-like. The feature cache is the session's (``strecha_cache``), so ALIKED's
-features serve ALIKED + LightGlue too.
+This test checks that each learned path works end to end (weights found and loaded, features
+extracted, cached, matched, triangulated, localized), not how well the recipes do:
+``benchmarks/local_features.py`` measures the recipes as shipped, clean and night-like
+(docs/benchmarks.md). Each recipe differs from the default only in its local feature and
+matcher; on this test's 2 CPU cores each runs on smaller inputs than the recipe asks
+(``CPU_OVERRIDES``): R2D2 with naver's faster checkpoint at one 512-px scale (the recipe's
+pyramid is six levels), ALIKED at 640 px with 512 keypoints (LightGlue's cost grows with
+them), DISK at 512 px with 2048, and DenseVLAD's codebook fitted on 20,000 descriptors
+(default 200,000; retrieval among 6-8 mapping images does not need more). Measured on
+fountain-P11: 1.3-2.1x less CPU per run than at 640 px with the recipes' keypoints
+(docs/benchmarks.md, "Test suite"), every query still within (0.25 m, 2°) on every scene. The feature cache is the
+session's (``strecha_cache``), so ALIKED's features serve ALIKED + LightGlue too; the
+hybrid's entries are its own (the cache is keyed by the hybrid plugin), so it extracts R2D2
+again.
 """
 
 from __future__ import annotations
@@ -19,13 +28,15 @@ from rlocs_core.cli.main import main
 from .conftest import REPO, SHARED, strecha_scene
 
 SCENES = ["fountain-P11", "Herz-Jesus-P8", "entry-P10"]
-CPU_MAX_SIZE = 640
-R2D2_CPU = ["weights=faster2d2_WASF_N16.pt", f"max_size={CPU_MAX_SIZE}"]
+R2D2_CPU = ["weights=faster2d2_WASF_N16.pt", "max_size=512", "min_size=512"]
+# Retrieval is DenseVLAD's in every recipe here; its k-means was a third of a run's time.
+RETRIEVAL_CPU = ["global_descriptor.params.max_fit_descriptors=20000"]
+ALIKED_CPU = ["local_feature.params.max_size=640", "local_feature.params.max_keypoints=512"]
 CPU_OVERRIDES = {
     "r2d2": [f"local_feature.params.{value}" for value in R2D2_CPU],
-    "aliked": [f"local_feature.params.max_size={CPU_MAX_SIZE}"],
-    "aliked-lightglue": [f"local_feature.params.max_size={CPU_MAX_SIZE}"],
-    "disk": [f"local_feature.params.max_size={CPU_MAX_SIZE}"],
+    "aliked": ALIKED_CPU,
+    "aliked-lightglue": ALIKED_CPU,
+    "disk": ["local_feature.params.max_size=512", "local_feature.params.max_keypoints=2048"],
     "hybrid-r2d2-sift": [f"local_feature.params.features.0.params.{value}"
                          for value in R2D2_CPU],
 }
@@ -41,7 +52,8 @@ def test_learned_recipe_localizes_every_query(recipe_name, scene_name, strecha_c
         pytest.skip("../shared/weights is absent: the pretrained weights come with ../shared")
     monkeypatch.setenv("RLOCS_WEIGHTS", str(SHARED / "weights"))
     out = tmp_path / "out"
-    overrides = [item for value in CPU_OVERRIDES[recipe_name] for item in ("--set", value)]
+    overrides = [item for value in (*CPU_OVERRIDES[recipe_name], *RETRIEVAL_CPU)
+                 for item in ("--set", value)]
     assert main([
         "--quiet", "run", str(REPO / "recipes" / f"{recipe_name}.yaml"), *overrides,
         "--mapping", str(scene / "mapping"), "--query", str(scene / "query"),
