@@ -11,10 +11,10 @@ pyramid is six levels), ALIKED at 640 px with 512 keypoints (LightGlue's cost gr
 them), DISK at 512 px with 2048, and DenseVLAD's codebook fitted on 20,000 descriptors
 (default 200,000; retrieval among 6-8 mapping images does not need more). Measured on
 fountain-P11: 1.3-2.1x less CPU per run than at 640 px with the recipes' keypoints
-(docs/benchmarks.md, "Test suite"), every query still within (0.25 m, 2°) on every scene. The feature cache is the
-session's (``strecha_cache``), so ALIKED's features serve ALIKED + LightGlue too; the
-hybrid's entries are its own (the cache is keyed by the hybrid plugin), so it extracts R2D2
-again.
+(docs/benchmarks.md, "Test suite"), every query still within (0.25 m, 2°) on every
+scene. The feature cache is the session's (``strecha_cache``), so ALIKED's features serve
+ALIKED + LightGlue too; the hybrid's entries are its own (the cache is keyed by the hybrid
+plugin), so it extracts R2D2 again.
 """
 
 from __future__ import annotations
