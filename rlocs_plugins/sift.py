@@ -61,15 +61,15 @@ class OpenCVSift(LocalFeature):
             sigma=p.sigma,
             enable_precise_upscale=p.precise_upscale,
         )
-        self._clahe = (
-            cv2.createCLAHE(p.clahe_clip_limit, (p.clahe_tile_grid, p.clahe_tile_grid))
-            if p.clahe else None
-        )
 
     def extract(self, image: np.ndarray) -> Features:
         grey = to_grey(image)
-        if self._clahe is not None:
-            grey = self._clahe.apply(grey)
+        if self.params.clahe:
+            # A CLAHE object keeps working buffers between calls, so one shared by the
+            # threads of `execution.workers` would mix their images: each call makes its own
+            # (microseconds; the equalisation itself costs milliseconds).
+            tiles = (self.params.clahe_tile_grid, self.params.clahe_tile_grid)
+            grey = cv2.createCLAHE(self.params.clahe_clip_limit, tiles).apply(grey)
         keypoints, descriptors = self._sift.detectAndCompute(grey, None)
         if not keypoints:
             return Features(
