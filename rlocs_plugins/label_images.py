@@ -5,20 +5,27 @@ pattern); Cityscapes ships ``gtFine/<split>/<city>/<city_stem>_gtFine_labelTrain
 beside ``leftImg8bit/<split>/<city>/<city_stem>_leftImg8bit.png``: with the root
 ``gtFine/<split>`` and the images named ``<city>/...``, use
 ``pattern: "{dir}{city_stem}_gtFine_labelTrainIds.png"``.
+
+An image with no label file is an error, unless ``fallback`` names a segmenter (e.g. ESPNetv2)
+that labels it instead: then the semantic recipes run on a user's own data, which has no label
+files, with oracle labels where a dataset has them (issue 18.5). The fallback must label in the
+same label space; it is built on the first image that needs it, so a dataset whose every image
+has a file needs none of its weights.
 """
 
 from __future__ import annotations
 
 from pathlib import Path, PurePosixPath
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from rlocs_core.errors import InputError
+from rlocs_core.errors import InputError, PluginError
 from rlocs_core.interfaces import Segmenter
 
+LABEL_IMAGES = "label_images"
 CITYSCAPES_IMAGE_SUFFIX = "_leftImg8bit"
 PLACEHOLDERS = ("name", "dir", "stem", "city_stem")
 
@@ -42,6 +49,15 @@ def placeholder_values(name: str) -> dict[str, str]:
     }
 
 
+class FallbackSegmenter(BaseModel):
+    """A segmenter as a recipe names one: a plugin and its params."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    plugin: str
+    params: dict[str, Any] = Field(default_factory=dict)
+
+
 class LabelImagesParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -54,6 +70,28 @@ class LabelImagesParams(BaseModel):
         f"placeholders {', '.join('{' + p + '}' for p in PLACEHOLDERS)} "
         "(Cityscapes: {dir}{city_stem}_gtFine_labelTrainIds.png)",
     )
+
+    fallback: FallbackSegmenter | None = Field(
+        None, description="the segmenter ({plugin, params}) that labels an image without a "
+        "label file; null: such an image is an error")
+
+    @field_validator("fallback")
+    @classmethod
+    def _known_fallback(cls, fallback: FallbackSegmenter | None) -> FallbackSegmenter | None:
+        """The fallback's plugin looked up and its params validated and completed (its
+        weights are not loaded until an image needs it)."""
+        if fallback is None:
+            return None
+        from rlocs_core.registry.discovery import default_registry
+
+        if fallback.plugin == LABEL_IMAGES:
+            raise ValueError("the fallback of label_images cannot be label_images")
+        try:
+            info = default_registry().get("segmenter", fallback.plugin)
+            params = info.cls.Params.model_validate(fallback.params).model_dump(mode="json")
+        except (PluginError, ValidationError) as error:
+            raise ValueError(f"{fallback.plugin}: {' '.join(str(error).split())}") from None
+        return FallbackSegmenter(plugin=fallback.plugin, params=params)
 
     @field_validator("pattern")
     @classmethod
@@ -71,7 +109,7 @@ class LabelImagesParams(BaseModel):
 class LabelImages(Segmenter):
     """Labels read from single-channel label PNGs (Cityscapes train ids), found by name."""
 
-    name = "label_images"
+    name = LABEL_IMAGES
     Params = LabelImagesParams
     label_space: ClassVar[str] = "cityscapes_train_ids"
     # Contract tests build plugins with default params; this one needs a dataset's files.
@@ -83,8 +121,15 @@ class LabelImages(Segmenter):
             "it cannot label pixels alone; call segment_named(name, image)"
         )
 
+    def __init__(self, params: LabelImagesParams | None = None) -> None:
+        super().__init__(params)
+        self._fallback: Segmenter | None = None
+
     def segment_named(self, name: str, image: np.ndarray) -> np.ndarray:
-        """The (H, W) int32 labels of image ``name``, read from its label file."""
+        """The (H, W) int32 labels of image ``name``, read from its label file (or, where it
+        has none, predicted by the ``fallback`` segmenter)."""
+        if self.params.fallback is not None and self.find_label_path(name) is None:
+            return np.asarray(self.fallback().segment_named(name, image), np.int32)
         path = self.label_path(name)
         labels = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if labels is None:
@@ -101,15 +146,40 @@ class LabelImages(Segmenter):
             )
         return labels.astype(np.int32)
 
-    def label_path(self, name: str) -> Path:
-        """The first ``root / pattern`` that exists for image ``name``."""
+    def fallback(self) -> Segmenter:
+        """The ``fallback`` segmenter, built on first use; it must share the label space."""
+        if self._fallback is None:
+            from rlocs_core.registry.discovery import default_registry
+
+            spec = self.params.fallback
+            plugin = default_registry().create("segmenter", spec.plugin, spec.params,
+                                               "segmenter.params.fallback.params")
+            if plugin.label_space != self.label_space:
+                raise InputError(
+                    f"segmenter.params.fallback {spec.plugin} labels in {plugin.label_space}, "
+                    f"but label files are read as {self.label_space}: the map's and the "
+                    "query's labels would not compare; choose a fallback of that label space")
+            self._fallback = plugin
+        return self._fallback
+
+    def find_label_path(self, name: str) -> Path | None:
+        """The first ``root / pattern`` that exists for image ``name``, or None."""
         relative = self.params.pattern.format(**placeholder_values(name))
         for root in self.params.roots:
             candidate = Path(root) / relative
             if candidate.is_file():
                 return candidate
+        return None
+
+    def label_path(self, name: str) -> Path:
+        """The first ``root / pattern`` that exists for image ``name``."""
+        found = self.find_label_path(name)
+        if found is not None:
+            return found
+        relative = self.params.pattern.format(**placeholder_values(name))
         roots = ", ".join(str(root) for root in self.params.roots)
         raise InputError(
             f"no label file for image {name}: {relative!r} (pattern {self.params.pattern!r}) "
-            f"is in none of the roots searched: {roots}; set segmenter.params.roots and pattern"
+            f"is in none of the roots searched: {roots}; set segmenter.params.roots and "
+            "pattern, or a segmenter.params.fallback (e.g. {plugin: espnetv2}) to label it"
         )

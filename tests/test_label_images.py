@@ -151,3 +151,31 @@ def test_point_labels_agree_with_the_rendered_labels(semantic_map, small_scene):
     share = scene_map.point_attributes[SEMANTIC_VOTE_SHARE]
     assert np.mean(labels == truth) > 0.9
     assert np.median(share) == 1.0 and np.mean(share == 1.0) > 0.8
+
+
+def test_an_image_without_a_label_file_is_labelled_by_the_fallback(tmp_path):
+    weights = SHARED / "weights" / "espnetv2"
+    if not weights.is_dir():
+        pytest.skip(f"{weights} is absent: the pretrained weights come with ../shared")
+    fallback = {"plugin": "espnetv2", "params": {"weights": str(weights), "max_size": 256}}
+    labels = np.full((48, 64), 7, np.uint8)
+    write_labels(tmp_path / "labelled.labels.png", labels)
+    plugin = label_images(roots=[str(tmp_path)], fallback=fallback)
+    image = np.random.default_rng(0).integers(0, 256, (48, 64, 3), np.uint8)
+    np.testing.assert_array_equal(plugin.segment_named("labelled.png", image), labels)
+    predicted = plugin.segment_named("unlabelled.png", image)
+    espnet = default_registry().create("segmenter", "espnetv2", fallback["params"])
+    np.testing.assert_array_equal(predicted, espnet.segment(image))
+    # Without a fallback the same image is the error that says how to get one.
+    with pytest.raises(InputError, match=r"no label file for image unlabelled\.png.*fallback"):
+        label_images(roots=[str(tmp_path)]).segment_named("unlabelled.png", image)
+
+
+def test_a_fallback_is_validated_with_the_recipe_not_when_first_used(tmp_path):
+    with pytest.raises(PluginError, match=r"fallback.*unknown segmenter plugin 'espnet'"):
+        label_images(roots=[str(tmp_path)], fallback={"plugin": "espnet"})
+    with pytest.raises(PluginError, match="cannot be label_images"):
+        label_images(roots=[str(tmp_path)], fallback={"plugin": "label_images"})
+    with pytest.raises(PluginError, match=r"fallback.*espnetv2.*scale"):
+        label_images(roots=[str(tmp_path)], fallback={"plugin": "espnetv2",
+                                                      "params": {"scale": 3.0}})

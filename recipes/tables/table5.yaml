@@ -5,7 +5,9 @@
 #   rlocs ablate table5 --data strecha=../shared/datasets/strecha/fountain-P11 \
 #       --data street=demo_out/scene [--data inloc=INLOC_DIR]
 # The semantic row reads the label images the synthetic street ships ({data} is each
-# column's dataset directory); a dataset without them fails that row's cells with the reason.
+# column's dataset directory); an image without one (a Strecha scene, a user's own data) is
+# labelled by ESPNetv2 (Cityscapes, s=2.0, at most 512 px; weights from $RLOCS_WEIGHTS or the
+# torch hub cache, docs/segmentation.md), the segmenter's `fallback`.
 name: table5
 title: Re-localization accuracy with observation constraints
 mirrors: "Table 5 (InLoc, observation constraints)"
@@ -21,6 +23,7 @@ rows:
     recipe: oc-semantic
     set:
       - "segmenter.params.roots=[{data}/annotations/mapping, {data}/annotations/query_day, {data}/annotations/query_night, {data}/annotations/query]"
+      - "segmenter.params.fallback={plugin: espnetv2, params: {scale: 2.0, max_size: 512}}"
 # The paper's thresholds saturate on the project's small clean scenes (errors of millimetres,
 # docs/benchmarks.md), so their columns use thresholds 50x finer: (5 mm, 0.05°) / (1 cm, 0.1°)
 # / (5 cm, 0.5°).
