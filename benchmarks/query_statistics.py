@@ -7,7 +7,7 @@ its queries made night-like by every preset of ``rlocs_core.datasets.night`` (th
 family, then the older presets); min / median / max over the set, and whether the recipe's
 thresholds would condition each query.
 
-    .venv/bin/python benchmarks/query_statistics.py [--recipe recipes/night-escalate.yaml]
+    .venv/bin/python benchmarks/query_statistics.py [--recipe recipes/default.yaml]
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ def query_sets() -> Iterator[tuple[str, list[QueryStatistics]]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--recipe", type=Path, default=REPO / "recipes" / "night-escalate.yaml")
+    parser.add_argument("--recipe", type=Path, default=REPO / "recipes" / "default.yaml")
     settings: ConditioningSettings = load_recipe(
         parser.parse_args().recipe).localization.escalation.conditioning
     print(f"conditioned: median luminance <= {settings.max_luminance} or noise >= "

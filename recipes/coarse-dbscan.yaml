@@ -4,6 +4,7 @@ extends: default.yaml
 name: coarse-dbscan
 description: Retrieval + FM-PnP per candidate + DBSCAN pose clustering.
 localization:
+  escalation: {enabled: false}  # the paper's row: the method without escalation
   coarse:
     pose: per_candidate
     clustering: {method: dbscan}

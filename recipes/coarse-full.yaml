@@ -4,6 +4,7 @@ extends: default.yaml
 name: coarse-full
 description: Full coarse stage (FM-PnP + DBSCAN + re-rank), no refinement.
 localization:
+  escalation: {enabled: false}  # the paper's row: the method without escalation
   coarse:
     pose: per_candidate
     clustering: {method: dbscan}

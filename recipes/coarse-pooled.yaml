@@ -4,6 +4,7 @@ extends: default.yaml
 name: coarse-pooled
 description: Retrieval + one pooled PnP over the top-K candidates.
 localization:
+  escalation: {enabled: false}  # the paper's row: the method without escalation
   coarse:
     pose: pooled
     clustering: {method: none}

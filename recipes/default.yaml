@@ -2,7 +2,10 @@
 # weights. SIFT (RootSIFT) local features, mutual nearest neighbours with a ratio test,
 # DenseVLAD retrieval with a codebook fitted on the mapping images, pycolmap LO-RANSAC PnP;
 # FM-PnP per candidate + DBSCAN + re-ranking (Modules II-III), then iterative refinement
-# with the geometric observation constraints (Module IV). See docs/recipes.md for every key.
+# with the geometric observation constraints (Module IV). A query that needs it escalates
+# (docs/night.md): a dark or noisy one is extracted with SIFT tuned for night, one whose 3
+# candidates give no verified pose gets 10, a weak candidate pose is grown by Module IV's guided
+# matching; a clean query takes the plain path. See docs/recipes.md for every key.
 name: default
 description: Offline RLOCS (SIFT + MNN + DenseVLAD + LO-RANSAC), coarse stage + OC refinement.
 
@@ -49,6 +52,18 @@ localization:
     max_iterations: 4
     point_descriptors: medoid
     search_radius_px: 16.0
+  escalation:
+    conditioning:
+      enabled: true
+      max_luminance: 20.0
+      min_noise: 4.5
+      # Keyed by local feature plugin: a recipe whose local feature has no entry (the learned
+      # ones) is never conditioned; the other steps do not depend on the feature.
+      params:
+        sift: {clahe: true, contrast_threshold: 0.02, max_keypoints: 8192}
+    more_candidates: {enabled: true, top_k: 10}
+    grow: {enabled: true, min_seed_inliers: 6, max_iterations: 3, max_position_m: 0.05,
+           max_rotation_deg: 0.5}
 
 observation_filters:
   - plugin: visibility_cone

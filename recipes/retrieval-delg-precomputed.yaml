@@ -14,3 +14,5 @@ global_descriptor:
       - delg/query
     feature_type: delg
     expected_dimension: 2048
+localization:
+  escalation: {enabled: false}  # the paper's row: the method without escalation

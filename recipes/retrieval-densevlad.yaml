@@ -8,3 +8,5 @@ global_descriptor:
   plugin: densevlad
   params:
     clusters: 64
+localization:
+  escalation: {enabled: false}  # the paper's row: the method without escalation

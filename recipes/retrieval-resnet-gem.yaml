@@ -16,3 +16,5 @@ global_descriptor:
     whitening: false
     multiscale: false
     max_size: 512
+localization:
+  escalation: {enabled: false}  # the paper's row: the method without escalation

@@ -19,7 +19,7 @@ from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.recipes import load_recipe
 from tests.conftest import DEFAULT_RECIPE, REPO
 
-NIGHT_ESCALATE = REPO / "recipes" / "night-escalate.yaml"
+NO_ESCALATION = ["localization.escalation.enabled=false"]
 
 
 def day_image(rng: np.random.Generator, size: int = 256) -> np.ndarray:
@@ -60,19 +60,36 @@ def test_the_noise_estimate_reads_the_noise_under_the_texture():
 
 
 def test_the_conditioned_feature_is_the_recipes_plugin_with_night_params():
-    recipe = load_recipe(NIGHT_ESCALATE)
+    recipe = load_recipe(DEFAULT_RECIPE)
     feature = conditioned_feature(recipe)
     assert type(feature).__name__ == "OpenCVSift"
     assert feature.params.clahe and feature.params.max_keypoints == 8192
     # What makes descriptors comparable with the map's stays the recipe's.
     assert feature.params.root_sift == recipe.local_feature.params["root_sift"]
-    assert conditioned_feature(load_recipe(DEFAULT_RECIPE)) is None
+    assert conditioned_feature(load_recipe(DEFAULT_RECIPE, NO_ESCALATION)) is None
+    assert conditioned_feature(load_recipe(
+        DEFAULT_RECIPE, ["localization.escalation.conditioning.enabled=false"])) is None
 
 
-def test_conditioning_with_another_plugin_than_the_local_feature_is_refused():
-    recipe = load_recipe(NIGHT_ESCALATE, ["localization.escalation.conditioning.plugin=aliked"])
-    with pytest.raises(InputError, match=r"plugin is 'aliked'.*local_feature is 'sift'"):
+def test_a_local_feature_without_conditioning_params_is_not_conditioned():
+    # aliked extends default.yaml, whose conditioning params are SIFT's only.
+    recipe = load_recipe(REPO / "recipes" / "aliked.yaml")
+    assert recipe.localization.escalation.conditioning.enabled
+    assert conditioned_feature(recipe) is None
+
+
+def test_conditioning_params_for_an_unknown_plugin_are_refused():
+    recipe = load_recipe(DEFAULT_RECIPE,
+                         ["localization.escalation.conditioning.params.sfit={clahe: true}"])
+    with pytest.raises(InputError, match=r"conditioning\.params\.sfit: unknown local_feature "
+                                         r"plugin 'sfit'"):
         conditioned_feature(recipe)
+
+
+def test_the_paper_ablation_rows_do_not_escalate():
+    for name in ("coarse-pooled", "coarse-dbscan", "coarse-full", "oc-geometric",
+                 "retrieval-densevlad", "retrieval-resnet-gem-whiten"):
+        assert not load_recipe(REPO / "recipes" / f"{name}.yaml").localization.escalation.enabled
 
 
 def first_day_query(small_scene) -> tuple[str, np.ndarray, Camera]:
@@ -83,8 +100,9 @@ def first_day_query(small_scene) -> tuple[str, np.ndarray, Camera]:
 def test_a_clean_query_takes_the_plain_path_with_the_same_pose(small_scene, small_map):
     scene_map = load_map(small_map)
     name, pixels, camera = first_day_query(small_scene)
-    plain = Localizer(scene_map, load_recipe(DEFAULT_RECIPE)).localize(name, pixels, camera)
-    escalating = Localizer(scene_map, load_recipe(NIGHT_ESCALATE)).localize(name, pixels, camera)
+    plain = Localizer(scene_map, load_recipe(DEFAULT_RECIPE, NO_ESCALATION)).localize(
+        name, pixels, camera)
+    escalating = Localizer(scene_map, load_recipe(DEFAULT_RECIPE)).localize(name, pixels, camera)
     assert plain.localized and escalating.escalation == []
     assert escalating.to_json()["escalation"] == []
     assert np.array_equal(plain.cam_from_world.rotation, escalating.cam_from_world.rotation)
@@ -92,7 +110,7 @@ def test_a_clean_query_takes_the_plain_path_with_the_same_pose(small_scene, smal
 
 
 def test_queries_json_records_each_step_a_failing_query_took(small_scene, small_map):
-    localizer = Localizer(load_map(small_map), load_recipe(NIGHT_ESCALATE))
+    localizer = Localizer(load_map(small_map), load_recipe(DEFAULT_RECIPE))
     name, pixels, camera = first_day_query(small_scene)
     static = np.random.default_rng(2).integers(0, 256, pixels.shape, dtype=np.uint8)
     record = localizer.localize(name, static, camera).to_json()

@@ -6,6 +6,7 @@ nor pluggy, so reading settings costs a pydantic import and nothing else.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import (
@@ -124,14 +125,11 @@ class ConditioningSettings(StrictModel):
     min_noise: float = Field(
         4.5, gt=0.0, description="condition a query whose estimated noise (standard "
         "deviation, grey levels; rlocs_core.localization.conditioning) is at least this")
-    plugin: str | None = Field(
-        None, description="the local feature plugin to condition with; it must be the "
-        "recipe's local_feature plugin, so that its descriptors match the map's (null: that "
-        "plugin)")
-    params: dict[str, Any] = Field(
-        default_factory=dict, description="laid over local_feature.params for a conditioned "
-        "query: detection and pre-processing only (for sift: clahe, contrast_threshold, "
-        "max_keypoints), never what changes descriptors")
+    params: dict[str, dict[str, Any]] = Field(
+        default_factory=dict, description="per local feature plugin, the params laid over "
+        "local_feature.params for a conditioned query: detection and pre-processing only (for "
+        "sift: clahe, contrast_threshold, max_keypoints), never what changes descriptors; a "
+        "recipe whose local feature has no entry here is never conditioned")
 
 
 class MoreCandidatesSettings(StrictModel):
@@ -163,6 +161,9 @@ class EscalationSettings(StrictModel):
     """More work for a query that needs it, from cheap to dear (docs/night.md); a query
     that none of the triggers fires on takes the plain path."""
 
+    enabled: bool = Field(
+        True, description="false switches every step off whatever its own `enabled` (the "
+        "paper's ablation rows measure the method without escalation)")
     conditioning: ConditioningSettings = Field(default_factory=ConditioningSettings)
     more_candidates: MoreCandidatesSettings = Field(default_factory=MoreCandidatesSettings)
     grow: GrowSettings = Field(default_factory=GrowSettings)
@@ -175,6 +176,9 @@ class LocalizationSettings(StrictModel):
     coarse: CoarseSettings = Field(default_factory=CoarseSettings)
     refinement: RefinementSettings = Field(default_factory=RefinementSettings)
     escalation: EscalationSettings = Field(default_factory=EscalationSettings)
+    confidence_model: Path | None = Field(
+        None, description="the per-query confidence model (JSON written by "
+        "benchmarks/calibrate_confidence.py); null: the one shipped, fitted for default.yaml")
 
 
 class EvaluationSettings(StrictModel):

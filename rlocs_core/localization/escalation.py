@@ -18,7 +18,7 @@ import numpy as np
 
 from rlocs_core.config.recipe import COMPONENT_KINDS, Recipe
 from rlocs_core.config.settings import EscalationSettings, LocalizationSettings
-from rlocs_core.errors import InputError
+from rlocs_core.errors import InputError, PluginError
 from rlocs_core.interfaces import LocalFeature
 from rlocs_core.localization.candidates import CandidateMatcher, Retriever
 from rlocs_core.localization.coarse import CoarseOutcome, coarse_pose
@@ -39,26 +39,30 @@ Timed = Callable[[str, Callable[[], T]], T]
 
 
 def conditioned_feature(recipe: Recipe, registry: Registry | None = None) -> LocalFeature | None:
-    """The local feature a conditioned query is extracted with (None: conditioning off).
+    """The local feature a conditioned query is extracted with (None: conditioning off, or
+    no conditioning params for the recipe's local feature).
 
-    Its descriptors are compared with the map's, so it must be the recipe's own plugin; its
-    params are the recipe's with the conditioning ``params`` laid over them.
+    Its descriptors are compared with the map's, so it is the recipe's own plugin, its params
+    the recipe's with that plugin's entry of the conditioning ``params`` laid over them.
     """
-    settings = recipe.localization.escalation.conditioning
-    if not settings.enabled:
+    escalation = recipe.localization.escalation
+    settings = escalation.conditioning
+    if not (escalation.enabled and settings.enabled):
         return None
+    registry = registry or default_registry()
+    kind = COMPONENT_KINDS["local_feature"]
+    for plugin in settings.params:
+        try:
+            registry.get(kind, plugin)
+        except PluginError as error:
+            raise InputError(f"localization.escalation.conditioning.params.{plugin}: {error}; "
+                             "key each entry by the local feature plugin it conditions") from None
     feature = recipe.local_feature
-    plugin = settings.plugin or feature.plugin
-    if plugin != feature.plugin:
-        raise InputError(
-            f"localization.escalation.conditioning.plugin is {plugin!r}, but the recipe's "
-            f"local_feature is {feature.plugin!r}: a conditioned query's descriptors are "
-            "matched with the map's, so conditioning may only change the detection and "
-            f"pre-processing params of {feature.plugin!r}; remove `plugin:` or set it to "
-            f"{feature.plugin!r}")
-    return (registry or default_registry()).create(
-        COMPONENT_KINDS["local_feature"], plugin, {**feature.params, **settings.params},
-        "localization.escalation.conditioning.params")
+    if feature.plugin not in settings.params:
+        return None
+    return registry.create(kind, feature.plugin,
+                           {**feature.params, **settings.params[feature.plugin]},
+                           f"localization.escalation.conditioning.params.{feature.plugin}")
 
 
 class Escalation:
@@ -74,7 +78,7 @@ class Escalation:
         self.components = components
         self.candidate_matcher = candidate_matcher
         self.conditioned = conditioned_feature(recipe, registry)
-        grow = self.settings.grow.enabled
+        grow = self.settings.enabled and self.settings.grow.enabled
         self.refiner = refiner if refiner is not None or not grow else Refiner(
             scene_map, self.localization.refinement, components.observation_filters,
             components.pose_solver, self.localization.min_inliers)
@@ -94,6 +98,8 @@ class Escalation:
                  timed: Timed) -> tuple[list[Candidate], CoarseOutcome]:
         """More candidates, then a grown pose, for a query whose coarse stage gave none."""
         more = self.settings.more_candidates
+        if not self.settings.enabled:
+            return candidates, coarse
         if (more.enabled and coarse.failure in _NO_CANDIDATE_POSE
                 and len(candidates) < min(more.top_k, len(self.map.images))):
             steps.append(MORE_CANDIDATES)
