@@ -17,6 +17,7 @@ from rlocs_core.io.images import check_image_size, read_image
 from rlocs_core.io.sessions import SessionImage
 from rlocs_core.localization.candidates import CandidateMatcher, Retriever
 from rlocs_core.localization.coarse import coarse_pose
+from rlocs_core.localization.confidence import ConfidenceModel
 from rlocs_core.localization.escalation import Escalation
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Failure, Inliers, PoseFit, QueryResult
@@ -89,6 +90,7 @@ class Localizer:
                         if self.settings.refinement.enabled else None)
         self.escalation = Escalation(scene_map, recipe, self.components, self.retriever,
                                      self.candidate_matcher, self.refiner, registry)
+        self.confidence = ConfidenceModel.load(self.settings.confidence_model)
 
     def localize_file(self, image: SessionImage) -> QueryResult:
         """Localize an image on disk; ``seconds`` covers reading the file too."""
@@ -160,5 +162,7 @@ class Localizer:
             result.cam_from_world = fit.cam_from_world
             inliers = fit.inliers
             result.inliers = Inliers(query.points2d(inliers.keypoints), inliers.points)
+            result.confidence = self.confidence.of(fit.num_inliers, len(fit.correspondences),
+                                                   result.uncertainty)
         else:
             result.failure = Failure.TOO_FEW_INLIERS

@@ -170,6 +170,8 @@ class QueryResult:
     ``failure`` says why a query is not localized (:class:`Failure`); None when it is.
     ``escalation`` names the escalation steps the query took (``localization.escalation``:
     ``conditioned``, ``more_candidates``, ``grown``), empty for the plain path.
+    ``confidence``: the calibrated probability that the returned pose is right
+    (:mod:`rlocs_core.localization.confidence`); None when not localized or without a spread.
     """
 
     name: str
@@ -187,6 +189,7 @@ class QueryResult:
     inliers: Inliers | None = None
     seconds: dict[str, float] = field(default_factory=dict)
     escalation: list[str] = field(default_factory=list)  # the steps taken, in order
+    confidence: float | None = None
 
     @property
     def localized(self) -> bool:
@@ -216,6 +219,7 @@ class QueryResult:
             "inliers": _optional_json(self.inliers),
             "seconds": self.seconds,
             "escalation": self.escalation,
+            "confidence": self.confidence,
         }
 
 

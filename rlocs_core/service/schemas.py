@@ -97,6 +97,9 @@ class LocalizeResponse(PoseFields):
     escalation: list[str] = Field(
         description="the escalation steps the query took, in order (conditioned, "
         "more_candidates, grown); empty on the plain path")
+    confidence: float | None = Field(
+        None, description="the calibrated probability that the returned pose is within "
+        "(0.25 m, 2°) (docs/night.md); null when not localized or when Module IV is off")
     inliers: InliersRecord | None = Field(
         description="the returned pose's inliers; null when not localized")
     inlier_points3d: list[Vector3] | None = Field(

@@ -1,0 +1,92 @@
+"""Per-query confidence (issue 18.3): the model's inputs and file, the confidence in
+queries.json, and no pose for queries whose every candidate is a look-alike of another scene."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from rlocs_core.cli.main import main
+from rlocs_core.datasets.night import NIGHT_PRESETS, make_night_session
+from rlocs_core.errors import InputError
+from rlocs_core.io.images import read_image
+from rlocs_core.io.sessions import read_session
+from rlocs_core.localization import Localizer
+from rlocs_core.localization.confidence import (
+    FEATURES,
+    SHIPPED_MODEL,
+    ConfidenceModel,
+    confidence_features,
+)
+from rlocs_core.localization.records import Uncertainty
+from rlocs_core.maps.storage import load_map
+from rlocs_core.registry.recipes import load_recipe
+
+from .conftest import DEFAULT_RECIPE, strecha_scene
+
+
+def spread(position_m: float, rotation_deg: float) -> Uncertainty:
+    return Uncertainty(position_m, rotation_deg, 0.0, 24)
+
+
+def test_the_shipped_model_was_fitted_on_right_and_wrong_poses():
+    model = ConfidenceModel.load()
+    fitted = model.fitted_on
+    assert fitted["recipe"] == "default" and 0 < fitted["right"] < fitted["poses"]
+    assert len(model.weights) == len(FEATURES)
+
+
+def test_more_inliers_and_a_tighter_spread_give_more_confidence():
+    model = ConfidenceModel.load()
+    weak = model.of(14, 60, spread(0.2, 1.5))
+    strong = model.of(400, 500, spread(0.002, 0.02))
+    assert 0.0 < weak < strong < 1.0
+    assert model.of(400, 500, spread(0.5, 5.0)) < strong
+    assert model.of(0, 10, spread(0.01, 0.1)) is None
+    assert model.of(50, 60, None) is None  # no Module IV, no spread
+
+
+def test_an_infinite_spread_counts_as_a_very_large_one():
+    assert confidence_features(20, 40, spread(math.inf, math.inf)) == \
+        confidence_features(20, 40, spread(1e6, 1e6))
+
+
+def test_a_bad_model_file_names_the_file_and_the_fix(tmp_path):
+    bad = tmp_path / "model.json"
+    bad.write_text(json.dumps({"features": ["log_inliers"], "weights": [1.0], "bias": 0.0}))
+    with pytest.raises(InputError, match=r"model\.json.*its features are.*calibrate_confidence"):
+        ConfidenceModel.load(bad)
+    with pytest.raises(InputError, match=r"missing\.json"):
+        ConfidenceModel.load(tmp_path / "missing.json")
+    assert SHIPPED_MODEL.is_file()
+
+
+def test_queries_json_has_a_confidence_for_each_returned_pose(small_scene, small_map):
+    localizer = Localizer(load_map(small_map), load_recipe(DEFAULT_RECIPE))
+    image = read_session(small_scene / "query_day", require_poses=False).images[0]
+    record = localizer.localize_file(image).to_json()
+    assert record["localized"] and 0.5 < record["confidence"] <= 1.0
+    static = np.random.default_rng(0).integers(0, 256, read_image(image.path).shape, np.uint8)
+    failed = localizer.localize(image.name, static, image.camera).to_json()
+    assert not failed["localized"] and failed["confidence"] is None
+
+
+@pytest.mark.slow
+def test_queries_of_another_place_get_no_pose(small_map, tmp_path):
+    """Every candidate of a Strecha query in the synthetic street's map is a look-alike from
+    another place (facades, windows): whatever the escalation tries (conditioning the night
+    ones, every candidate, growing a weak pose), a pose returned would be wrong, so none may
+    be. (Not one Strecha scene in another's map: they share a courtyard.)"""
+    for name in ("Herz-Jesus-P8", "entry-P10"):
+        clean = strecha_scene(name) / "query"
+        night = make_night_session(clean, tmp_path / f"{name}-night", NIGHT_PRESETS["night-3"])
+        for label, query in (("clean", clean), ("night-3", night)):
+            out = tmp_path / f"{name}-{label}"
+            assert main(["--quiet", "localize", "--map", str(small_map), "--query", str(query),
+                         "--out", str(out)]) == 0
+            records = json.loads((out / "queries.json").read_text())
+            assert records and not any(r["localized"] for r in records), (name, label, [
+                (r["name"], r["escalation"], r["num_inliers"]) for r in records])
