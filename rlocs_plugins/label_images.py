@@ -128,9 +128,10 @@ class LabelImages(Segmenter):
     def segment_named(self, name: str, image: np.ndarray) -> np.ndarray:
         """The (H, W) int32 labels of image ``name``, read from its label file (or, where it
         has none, predicted by the ``fallback`` segmenter)."""
-        if self.params.fallback is not None and self.find_label_path(name) is None:
+        path = self.find_label_path(name)
+        if path is None and self.params.fallback is not None:
             return np.asarray(self.fallback().segment_named(name, image), np.int32)
-        path = self.label_path(name)
+        path = path or self.label_path(name)  # no file and no fallback: the error that says so
         labels = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if labels is None:
             raise InputError(f"label file {path} of image {name} cannot be read as an image")
