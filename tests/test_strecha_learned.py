@@ -1,5 +1,5 @@
-"""Every learned local-feature recipe localizes every query of the three Strecha scenes
-within (0.25 m, 2°) (issue 7): R2D2, ALIKED, DISK, ALIKED + LightGlue, hybrid R2D2 + SIFT.
+"""Every learned local-feature recipe localizes every query of a Strecha scene within
+(0.25 m, 2°) (issue 7): R2D2, ALIKED, DISK, ALIKED + LightGlue, hybrid R2D2 + SIFT.
 
 This test checks that each learned path works end to end (weights found and loaded, features
 extracted, cached, matched, triangulated, localized), not how well the recipes do:
@@ -12,9 +12,12 @@ them), DISK at 512 px with 2048, and DenseVLAD's codebook fitted on 20,000 descr
 (default 200,000; retrieval among 6-8 mapping images does not need more). Measured on
 fountain-P11: 1.3-2.1x less CPU per run than at 640 px with the recipes' keypoints
 (docs/benchmarks.md, "Test suite"), every query still within (0.25 m, 2°) on every
-scene. The feature cache is the session's (``strecha_cache``), so ALIKED's features serve
-ALIKED + LightGlue too; the hybrid's entries are its own (the cache is keyed by the hybrid
-plugin), so it extracts R2D2 again.
+scene. Each recipe runs on one scene (``SCENE_OF``), every scene by at least one recipe:
+the path under test is the same on all three, and ``test_strecha.py`` runs the default
+recipe on each (issue 17 item 8: the 15 runs of three scenes each took over half the suite).
+ALIKED and ALIKED + LightGlue share a scene, so the session's feature cache
+(``strecha_cache``) serves ALIKED's features to both; the hybrid's entries are its own (the
+cache is keyed by the hybrid plugin), so it extracts R2D2 again.
 """
 
 from __future__ import annotations
@@ -27,7 +30,6 @@ from rlocs_core.cli.main import main
 
 from .conftest import REPO, SHARED, strecha_scene
 
-SCENES = ["fountain-P11", "Herz-Jesus-P8", "entry-P10"]
 R2D2_CPU = ["weights=faster2d2_WASF_N16.pt", "max_size=512", "min_size=512"]
 # Retrieval is DenseVLAD's in every recipe here; its k-means was a third of a run's time.
 RETRIEVAL_CPU = ["global_descriptor.params.max_fit_descriptors=20000"]
@@ -41,13 +43,15 @@ CPU_OVERRIDES = {
                          for value in R2D2_CPU],
 }
 
+SCENE_OF = {"r2d2": "Herz-Jesus-P8", "aliked": "fountain-P11", "aliked-lightglue": "fountain-P11",
+            "disk": "entry-P10", "hybrid-r2d2-sift": "entry-P10"}
+
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scene_name", SCENES)
 @pytest.mark.parametrize("recipe_name", list(CPU_OVERRIDES))
-def test_learned_recipe_localizes_every_query(recipe_name, scene_name, strecha_cache, tmp_path,
-                                              monkeypatch):
-    scene = strecha_scene(scene_name)
+def test_learned_recipe_localizes_every_query(recipe_name, strecha_cache, tmp_path, monkeypatch):
+    assert set(SCENE_OF) == set(CPU_OVERRIDES)
+    scene = strecha_scene(SCENE_OF[recipe_name])
     if not (SHARED / "weights").is_dir():
         pytest.skip("../shared/weights is absent: the pretrained weights come with ../shared")
     monkeypatch.setenv("RLOCS_WEIGHTS", str(SHARED / "weights"))
