@@ -10,3 +10,8 @@ local_feature:
     weights: aliked-n16.pth
     max_size: 1024
     max_keypoints: 4096
+# The default's learned last step (ALIKED on a query SIFT could not localize) is off: this
+# recipe measures its own local feature alone (docs/night.md).
+localization:
+  escalation:
+    learned: {enabled: false}

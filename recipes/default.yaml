@@ -5,7 +5,8 @@
 # with the geometric observation constraints (Module IV). A query that needs it escalates
 # (docs/night.md): a dark or noisy one is extracted with SIFT tuned for night, one whose 3
 # candidates give no verified pose gets 10, a weak candidate pose is grown by Module IV's guided
-# matching; a clean query takes the plain path. See docs/recipes.md for every key.
+# matching, and one still without a pose is localized with ALIKED where its weights are
+# installed; a clean query takes the plain path. See docs/recipes.md for every key.
 name: default
 description: Offline RLOCS (SIFT + MNN + DenseVLAD + LO-RANSAC), coarse stage + OC refinement.
 
@@ -64,6 +65,18 @@ localization:
     more_candidates: {enabled: true, top_k: 10}
     grow: {enabled: true, min_seed_inliers: 6, max_iterations: 3, max_position_m: 0.05,
            max_rotation_deg: 0.5}
+    # The last step, where ALIKED's weights are installed ($RLOCS_WEIGHTS or the torch hub
+    # cache, docs/learned-features.md): the map holds an ALIKED part beside SIFT, and a query
+    # no SIFT step localized is localized again on it. Without the weights the map is built
+    # without that part and the step is skipped, with a warning.
+    learned:
+      enabled: true
+      local_feature:
+        plugin: aliked
+        params: {weights: aliked-n16.pth, max_size: 1024, max_keypoints: 4096}
+      matcher:
+        plugin: mnn
+        params: {ratio_threshold: 0.8, mutual: true}
 
 observation_filters:
   - plugin: visibility_cone

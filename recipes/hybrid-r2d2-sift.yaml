@@ -30,3 +30,8 @@ matcher:
         params:
           ratio_threshold: 0.8
           mutual: true
+# The default's learned last step (ALIKED on a query SIFT could not localize) is off: this
+# recipe measures its own local feature alone (docs/night.md).
+localization:
+  escalation:
+    learned: {enabled: false}

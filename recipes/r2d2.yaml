@@ -10,3 +10,8 @@ local_feature:
     weights: r2d2_WASF_N16.pt
     max_size: 1024
     top_k: 5000
+# The default's learned last step (ALIKED on a query SIFT could not localize) is off: this
+# recipe measures its own local feature alone (docs/night.md).
+localization:
+  escalation:
+    learned: {enabled: false}

@@ -9,9 +9,10 @@ from __future__ import annotations
 from typing import Any
 
 import yaml
-from pydantic import BaseModel, Field, PrivateAttr, model_validator
+from pydantic import Field, model_validator
 
 from rlocs_core.config.settings import (
+    Component,
     EvaluationSettings,
     ExecutionSettings,
     LocalizationSettings,
@@ -35,28 +36,6 @@ FILTERS_KEY = "observation_filters"
 FILTER_KIND = "observation_filter"
 # The key under which a snapshot records plugin versions; ignored when a snapshot is loaded.
 SNAPSHOT_VERSIONS_KEY = "versions"
-
-
-class Component(StrictModel):
-    """One stage: the plugin's name and its parameters (validated by the plugin).
-
-    ``params`` is the plain mapping a snapshot records; ``validated`` is the plugin's own
-    ``Params`` model for it, set when the recipe is loaded and built from as it is.
-    """
-
-    plugin: str
-    params: dict[str, Any] = Field(default_factory=dict)
-    _validated: BaseModel | None = PrivateAttr(default=None)
-
-    @property
-    def validated(self) -> BaseModel | None:
-        """The plugin's ``Params`` for ``params``, or None before the recipe is resolved."""
-        return self._validated
-
-    def set_validated(self, params: BaseModel) -> None:
-        """Keep the plugin's validated ``params``; the plain mapping gets its defaults."""
-        self._validated = params
-        self.params = params.model_dump(mode="json")
 
 
 class Recipe(StrictModel):
@@ -93,6 +72,29 @@ class Recipe(StrictModel):
     def filters(self) -> list[tuple[str, Component]]:
         """The observation filters in order, each with its key path for messages."""
         return [(f"{FILTERS_KEY}[{i}]", c) for i, c in enumerate(self.observation_filters)]
+
+    def learned_step(self) -> Recipe | None:
+        """The recipe of the map's learned part and of escalation's last step (docs/night.md),
+        or None where the step is off: this recipe with the learned local feature and matcher,
+        localizing from the candidates the earlier steps reached, its only escalation the
+        grow step (conditioning is the first feature's, and the step does not recurse)."""
+        escalation = self.localization.escalation
+        learned = escalation.learned
+        if not (escalation.enabled and learned.enabled):
+            return None
+        more = escalation.more_candidates
+        top_k = max(self.localization.retrieval_top_k, more.top_k if more.enabled else 0)
+        localization = self.localization.model_copy(update={
+            "retrieval_top_k": top_k,
+            "escalation": escalation.model_copy(update={
+                "conditioning": escalation.conditioning.model_copy(update={"enabled": False}),
+                "more_candidates": more.model_copy(update={"enabled": False}),
+                "learned": learned.model_copy(update={"enabled": False}),
+            }),
+        })
+        return self.model_copy(update={
+            "name": f"{self.name}+learned", "local_feature": learned.local_feature,
+            "matcher": learned.matcher, "localization": localization})
 
 
 

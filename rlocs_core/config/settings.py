@@ -15,6 +15,7 @@ from pydantic import (
     Field,
     PositiveFloat,
     PositiveInt,
+    PrivateAttr,
     field_validator,
     model_validator,
 )
@@ -26,6 +27,28 @@ class StrictModel(BaseModel):
     """A recipe section: unknown keys are errors, not silently ignored."""
 
     model_config = ConfigDict(extra="forbid")
+
+
+class Component(StrictModel):
+    """One stage: the plugin's name and its parameters (validated by the plugin).
+
+    ``params`` is the plain mapping a snapshot records; ``validated`` is the plugin's own
+    ``Params`` model for it, set when the recipe is loaded and built from as it is.
+    """
+
+    plugin: str
+    params: dict[str, Any] = Field(default_factory=dict)
+    _validated: BaseModel | None = PrivateAttr(default=None)
+
+    @property
+    def validated(self) -> BaseModel | None:
+        """The plugin's ``Params`` for ``params``, or None before the recipe is resolved."""
+        return self._validated
+
+    def set_validated(self, params: BaseModel) -> None:
+        """Keep the plugin's validated ``params``; the plain mapping gets its defaults."""
+        self._validated = params
+        self.params = params.model_dump(mode="json")
 
 
 class PairSelection(StrictModel):
@@ -157,6 +180,24 @@ class GrowSettings(StrictModel):
         0.5, description="and its Monte-Carlo rotation spread at most this")
 
 
+class LearnedStepSettings(StrictModel):
+    """Escalation step 4: a second local feature, held by the map beside the first (its
+    ``learned/`` part), tried on a query that the earlier steps could not localize."""
+
+    enabled: bool = False
+    local_feature: Component | None = Field(
+        None, description="the learned local feature {plugin, params}; the map is built with "
+        "it too where its weights are installed, and without its part (saying so) where not")
+    matcher: Component | None = Field(
+        None, description="the matcher of the learned feature {plugin, params}")
+
+    @model_validator(mode="after")
+    def _both_components(self) -> LearnedStepSettings:
+        if self.enabled and (self.local_feature is None or self.matcher is None):
+            raise ValueError("an enabled learned step needs both `local_feature` and `matcher`")
+        return self
+
+
 class EscalationSettings(StrictModel):
     """More work for a query that needs it, from cheap to dear (docs/night.md); a query
     that none of the triggers fires on takes the plain path."""
@@ -167,6 +208,7 @@ class EscalationSettings(StrictModel):
     conditioning: ConditioningSettings = Field(default_factory=ConditioningSettings)
     more_candidates: MoreCandidatesSettings = Field(default_factory=MoreCandidatesSettings)
     grow: GrowSettings = Field(default_factory=GrowSettings)
+    learned: LearnedStepSettings = Field(default_factory=LearnedStepSettings)
 
 
 class LocalizationSettings(StrictModel):

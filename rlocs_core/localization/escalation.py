@@ -5,6 +5,8 @@ parameters (``conditioned``); when the first candidates give no verified pose, m
 retrieved and the coarse stage re-runs over all of them (``more_candidates``); when there is
 still no pose, the best candidate's weak pose is grown by Module IV's guided 2D-3D matching
 and kept only if it converges with enough inliers and a small Monte-Carlo spread (``grown``).
+The last step, a second attempt with a learned local feature on the map's learned part
+(``learned``), is the ``Localizer``'s: it is a whole localization of its own.
 A query no trigger fires on takes the plain path, at its plain cost. Each step a query took is
 recorded, in order, in ``QueryResult.escalation``. Triggers and thresholds: docs/night.md.
 """
@@ -31,7 +33,10 @@ from rlocs_core.registry.components import Components
 from rlocs_core.registry.discovery import Registry, default_registry
 
 CONDITIONED, MORE_CANDIDATES, GROWN = "conditioned", "more_candidates", "grown"
-STEPS = (CONDITIONED, MORE_CANDIDATES, GROWN)
+# The last step, the Localizer's own: the query again, on the map's learned part; a "grown"
+# after it is the learned attempt's.
+LEARNED = "learned"
+STEPS = (CONDITIONED, MORE_CANDIDATES, GROWN, LEARNED)
 # The coarse failures that mean "no candidate gave a pose": more candidates may.
 _NO_CANDIDATE_POSE = (Failure.NO_MATCHES, Failure.NO_CANDIDATE_POSE, Failure.ALL_CANDIDATES_NOISE)
 T = TypeVar("T")

@@ -4,6 +4,7 @@ coarse pose (pooled, or FM-PnP + DBSCAN + re-rank) → optional refinement."""
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -18,7 +19,7 @@ from rlocs_core.io.sessions import SessionImage
 from rlocs_core.localization.candidates import CandidateMatcher, Retriever
 from rlocs_core.localization.coarse import coarse_pose
 from rlocs_core.localization.confidence import ConfidenceModel
-from rlocs_core.localization.escalation import Escalation
+from rlocs_core.localization.escalation import LEARNED, Escalation
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Failure, Inliers, PoseFit, QueryResult
 from rlocs_core.localization.refinement import Refiner
@@ -72,13 +73,15 @@ class Localizer:
     """
 
     def __init__(self, scene_map: SceneMap, recipe: Recipe, registry: Registry | None = None,
-                 retriever: Retriever | None = None):
-        if retriever is not None and (retriever.map is not scene_map
-                                      or retriever.settings != recipe.retrieval):
+                 retriever: Retriever | None = None, components: Components | None = None):
+        # A map's learned part shares its global descriptors, so one retriever serves both.
+        if retriever is not None and (
+                retriever.map.global_descriptors is not scene_map.global_descriptors
+                or retriever.settings != recipe.retrieval):
             raise ValueError("the retriever searches another map or with other settings")
         self.map = scene_map
         self.settings = recipe.localization
-        self.components = Components.from_recipe(recipe, registry)
+        self.components = components or Components.from_recipe(recipe, registry)
         check_map_compatible(scene_map, self.components)
         self.components.global_descriptor.load_state(scene_map.global_state)
         self.retriever = retriever or Retriever(scene_map, recipe.retrieval)
@@ -91,6 +94,26 @@ class Localizer:
         self.escalation = Escalation(scene_map, recipe, self.components, self.retriever,
                                      self.candidate_matcher, self.refiner, registry)
         self.confidence = ConfidenceModel.load(self.settings.confidence_model)
+        self.learned = self._learned_localizer(recipe, registry)
+
+    def _learned_localizer(self, recipe: Recipe, registry: Registry | None) -> Localizer | None:
+        """The localizer of the learned step, on the map's learned part; None where the step
+        is off or cannot run here (a warning says why, once)."""
+        components = self.components.for_learned_step(recipe, registry)
+        if components is None:
+            return None
+        if self.map.learned is None:
+            warnings.warn("localization.escalation.learned is skipped: the map has no learned "
+                          "part (it was built where the learned feature's weights were not "
+                          "installed, or with the step off); rebuild it with `rlocs map` to "
+                          "use the step", stacklevel=1)
+            return None
+        try:
+            return Localizer(self.map.learned, recipe.learned_step(), registry, self.retriever,
+                             components)
+        except InputError as error:
+            raise InputError(f"the map's learned part (localization.escalation.learned): "
+                             f"{error}") from None
 
     def localize_file(self, image: SessionImage) -> QueryResult:
         """Localize an image on disk; ``seconds`` covers reading the file too."""
@@ -103,9 +126,12 @@ class Localizer:
                           "total": time.perf_counter() - start}
         return result
 
-    def localize(self, name: str, pixels: np.ndarray, camera: Camera) -> QueryResult:
+    def localize(self, name: str, pixels: np.ndarray, camera: Camera,
+                 descriptor: np.ndarray | None = None) -> QueryResult:
         """Localize an RGB uint8 image taken with ``camera``; an image of another size than
-        the camera's is an ``InputError``: its intrinsics would not apply."""
+        the camera's is an ``InputError``: its intrinsics would not apply. ``descriptor``:
+        the query's global descriptor where the caller has it (the learned step reuses the
+        first attempt's), else computed here."""
         check_image_size(pixels, camera, name)
         seconds: dict[str, float] = {}
         steps: list[str] = []
@@ -118,8 +144,9 @@ class Localizer:
 
         feature = self.escalation.feature_for(pixels, steps, timed)
         query = timed("extraction", lambda: self._query(name, pixels, camera, feature, timed))
-        descriptor = timed("retrieval", lambda: self.components.global_descriptor.describe_named(
-            name, pixels))
+        if descriptor is None:
+            descriptor = timed("retrieval", lambda: self.components.global_descriptor
+                               .describe_named(name, pixels))
         candidates = timed("retrieval", lambda: self.retriever.retrieve(
             descriptor, self.settings.retrieval_top_k))
         for candidate in candidates:
@@ -134,7 +161,24 @@ class Localizer:
                              coarse.winning_cluster, seconds=seconds, escalation=steps)
         if coarse.fit is not None:
             self._finish(result, query, coarse.fit, timed)
+        if result.cam_from_world is None and self.learned is not None:
+            result = self._learned_attempt(result, pixels, camera, descriptor)
         return result
+
+    def _learned_attempt(self, first: QueryResult, pixels: np.ndarray, camera: Camera,
+                         descriptor: np.ndarray) -> QueryResult:
+        """The learned step: the query localized again on the map's learned part; its result
+        where it gives a pose, else the first attempt's. Either way ``escalation`` records
+        the step and ``seconds["learned"]`` its whole cost."""
+        clock = time.perf_counter()
+        second = self.learned.localize(first.name, pixels, camera, descriptor)
+        seconds = {**first.seconds, LEARNED: time.perf_counter() - clock}
+        steps = [*first.escalation, LEARNED]
+        if second.cam_from_world is None:
+            first.seconds, first.escalation = seconds, steps
+            return first
+        second.seconds, second.escalation = seconds, [*steps, *second.escalation]
+        return second
 
     def _query(self, name: str, pixels: np.ndarray, camera: Camera, feature: LocalFeature,
                timed) -> Query:

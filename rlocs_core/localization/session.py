@@ -188,6 +188,9 @@ def run_digest(recipe: Recipe, registry: Registry, localizer: Localizer, map_dir
     components = localizer.components
     plugins = [components.local_feature, components.matcher, components.global_descriptor,
                components.pose_solver, components.segmenter, *components.observation_filters]
+    if localizer.learned is not None:
+        plugins += [localizer.learned.components.local_feature,
+                    localizer.learned.components.matcher]
     sources = sorted(str(source_digest(type(p))) for p in plugins if p is not None)
     files = sorted((str(path.relative_to(map_dir)), path.stat().st_size, path.stat().st_mtime_ns)
                    for path in Path(map_dir).rglob("*") if path.is_file())

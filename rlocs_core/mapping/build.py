@@ -68,7 +68,8 @@ def build_map(
     recipe: Recipe, mapping_dir: Path, out_dir: Path, cache_root: Path | None,
     registry: Registry | None = None, show_progress: bool = True,
 ) -> tuple[SceneMap, MappingReport]:
-    """Build the map of ``mapping_dir`` and write it to ``out_dir`` (replaced when complete)."""
+    """Build the map of ``mapping_dir`` and write it to ``out_dir`` (replaced when complete);
+    with the learned escalation step on (and its weights installed), its part too."""
     registry = registry or default_registry()
     check_output_directory(out_dir, [mapping_dir])  # before the work, not after
     session = read_session(Path(mapping_dir), require_poses=True)
@@ -76,45 +77,78 @@ def build_map(
     executor = Executor.from_settings(recipe.execution, show_progress)
     seconds: dict[str, float] = {}
     with _stage(seconds, "extraction"):
-        features = extract_features(
-            session.images, components.local_feature,
-            FeatureCache.for_plugin(cache_root, components.local_feature,
-                                    components.identities["local_feature"]), executor,
-            "mapping features", recipe.mapping.extraction_batch,
-        )
+        features = _local_features(recipe, session, components, cache_root, executor)
     with _stage(seconds, "global_descriptors"):
         global_descriptors = _global_descriptors(session, components.global_descriptor, executor)
+    shared = _SharedInputs(session, global_descriptors, components.global_descriptor.state(),
+                           _image_pairs(recipe, session, global_descriptors), executor, registry)
+    scene_map = _map_part(recipe, components, features, shared, seconds)
+    learned = components.for_learned_step(recipe, registry)
+    if learned is not None:
+        learned_recipe = recipe.learned_step()
+        with _stage(seconds, "learned_part"):
+            features = _local_features(learned_recipe, session, learned, cache_root, executor,
+                                       "learned features")
+            scene_map.learned = _map_part(learned_recipe, learned, features, shared, {})
+    with atomic_directory(Path(out_dir), [mapping_dir]) as staging:
+        save_map(scene_map, staging)
+    return scene_map, _report(scene_map, len(shared.index_pairs), seconds)
+
+
+@dataclass(frozen=True, eq=False)
+class _SharedInputs:
+    """What every part of a map is built from: the session, its global descriptors (and
+    their plugin's fitted state) and the image pairs they picked."""
+
+    session: Session
+    global_descriptors: np.ndarray
+    global_state: dict[str, np.ndarray]
+    index_pairs: list[tuple[int, int]]
+    executor: Executor
+    registry: Registry
+
+
+def _local_features(recipe: Recipe, session: Session, components: Components,
+                    cache_root: Path | None, executor: Executor,
+                    description: str = "mapping features") -> dict[str, Features]:
+    cache = FeatureCache.for_plugin(cache_root, components.local_feature,
+                                    components.identities["local_feature"])
+    return extract_features(session.images, components.local_feature, cache, executor,
+                            description, recipe.mapping.extraction_batch)
+
+
+def _map_part(recipe: Recipe, components: Components, features: dict[str, Features],
+              shared: _SharedInputs, seconds: dict[str, float]) -> SceneMap:
+    """Matches → epipolar check → triangulation → labels → point attributes, for one local
+    feature (the map's own, or the learned step's)."""
+    session = shared.session
     with _stage(seconds, "matching"):
-        index_pairs = _image_pairs(recipe, session, global_descriptors)
-        verified = _verified_matches(recipe, session, components.matcher, features, index_pairs,
-                                     executor)
+        verified = _verified_matches(recipe, session, components.matcher, features,
+                                     shared.index_pairs, shared.executor)
     with _stage(seconds, "triangulation"):
         points = _triangulate(recipe, session, features, verified)
     labels = None
     if components.segmenter is not None:
         with _stage(seconds, "segmentation"):
             labels = _observation_labels(components.segmenter, session, features,
-                                         points.point_ids, executor)
+                                         points.point_ids, shared.executor)
     with _stage(seconds, "point_attributes"):
         attributes = _point_attributes(session, features, points, labels)
         if recipe.mapping.exclude_labels:
             points, attributes = _drop_points(points, attributes, np.isin(
                 attributes[SEMANTIC_LABEL], recipe.mapping.exclude_labels))
-    scene_map = SceneMap(
+    return SceneMap(
         images=[MapImage(i.name, i.key, i.camera, session.poses[i.name]) for i in session.images],
         features=features,
-        global_descriptors=global_descriptors,
+        global_descriptors=shared.global_descriptors,
         points3d=points.points3d,
         colors=points.colors,
         point_ids=points.point_ids,
         point_attributes=attributes,
-        global_state=components.global_descriptor.state(),
+        global_state=shared.global_state,
         manifest=_manifest(recipe, session, components, features, len(points.points3d)),
-        recipe_yaml=snapshot_to_yaml(recipe_snapshot(recipe, registry)),
+        recipe_yaml=snapshot_to_yaml(recipe_snapshot(recipe, shared.registry)),
     )
-    with atomic_directory(Path(out_dir), [mapping_dir]) as staging:
-        save_map(scene_map, staging)
-    return scene_map, _report(scene_map, len(index_pairs), seconds)
 
 
 def _report(scene_map: SceneMap, num_pairs: int, seconds: dict[str, float]) -> MappingReport:

@@ -63,7 +63,8 @@ class SceneMap:
 
     ``point_ids[name][k]`` is the 3D point observed by keypoint k of image ``name``, or -1.
     ``point_attributes`` holds per-point arrays (observation constraints, errors), aligned
-    with ``points3d``. A loaded map's ``features`` are read from its directory on access
+    with ``points3d``. ``learned`` is a whole map of its own, stored in ``learned/``. A
+    loaded map's ``features`` are read from its directory on access
     (:class:`~rlocs_core.maps.map_features.MapFeatures`).
     """
 
@@ -77,6 +78,10 @@ class SceneMap:
     global_state: dict[str, np.ndarray]
     manifest: MapManifest
     recipe_yaml: str = ""
+    #: The learned escalation step's part (docs/night.md): the same images, poses and global
+    #: descriptors, with the learned local feature's keypoints, points and tracks; None
+    #: for a map built without one.
+    learned: SceneMap | None = None
 
     @property
     def has_semantics(self) -> bool:

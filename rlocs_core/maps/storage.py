@@ -8,6 +8,7 @@ runs code (kapture's own config parser ``eval``s the type field; this one does n
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -47,6 +48,8 @@ KEYPOINT_PARTS = Path("rlocs") / "keypoint_parts.npz"
 # observations.txt as one binary array: kapture's parser builds a Python object per
 # observation, minutes and gigabytes for a city-scale map.
 TRACKS = Path("rlocs") / "tracks.npy"
+# The learned escalation step's part: a map directory of its own (SceneMap.learned).
+LEARNED_PART = Path("learned")
 RECONSTRUCTION = Path("reconstruction")
 POINTS3D = RECONSTRUCTION / "points3d.txt"
 OBSERVATIONS = RECONSTRUCTION / "observations.txt"
@@ -68,6 +71,8 @@ def save_map(scene_map: SceneMap, root: Path) -> None:
     np.savez(root / GLOBAL_STATE, **scene_map.global_state)
     np.savez(root / POINT_ATTRIBUTES, **scene_map.point_attributes)
     write_text(root / RECIPE_SNAPSHOT, scene_map.recipe_yaml)
+    if scene_map.learned is not None:
+        save_map(scene_map.learned, root / LEARNED_PART)
     # Last, so that the sizes cover every file (and a map without a manifest is unfinished).
     write_json(root / MANIFEST, {"format_version": MAP_FORMAT_VERSION,
                                  **scene_map.manifest.as_json(), FILES_KEY: _file_sizes(root)})
@@ -191,11 +196,11 @@ def load_map(root: Path, features_in_memory: bool = False) -> SceneMap:
     point_ids = _read_tracks(root, images, features, point_attributes, len(points))
     if features_in_memory:
         features = {name: features[name] for name in features}
+    global_descriptors = _read_global_descriptors(root, manifest.global_descriptor.plugin, images)
     return SceneMap(
         images=images,
         features=features,
-        global_descriptors=_read_global_descriptors(
-            root, manifest.global_descriptor.plugin, images),
+        global_descriptors=global_descriptors,
         points3d=points[:, :3].copy(),
         colors=points[:, 3:6].astype(np.uint8),
         point_ids=point_ids,
@@ -203,7 +208,22 @@ def load_map(root: Path, features_in_memory: bool = False) -> SceneMap:
         global_state=_map_file(root, GLOBAL_STATE, _read_npz),
         manifest=manifest,
         recipe_yaml=_map_file(root, RECIPE_SNAPSHOT, Path.read_text),
+        learned=_read_learned_part(root, images, global_descriptors, features_in_memory),
     )
+
+
+def _read_learned_part(root: Path, images: list[MapImage], global_descriptors: np.ndarray,
+                       features_in_memory: bool) -> SceneMap | None:
+    """The learned part, if the map has one; it shares the images and global descriptors
+    of the map it belongs to (it holds copies of both: each must agree)."""
+    if not (root / LEARNED_PART).is_dir():
+        return None
+    part = load_map(root / LEARNED_PART, features_in_memory)
+    same_images = [(i.name, i.key) for i in part.images] == [(i.name, i.key) for i in images]
+    if not same_images or not np.array_equal(part.global_descriptors, global_descriptors):
+        raise _disagree(root, LEARNED_PART, RECORDS_FILE, "the learned part holds other images "
+                        "or global descriptors than the map")
+    return dataclasses.replace(part, images=images, global_descriptors=global_descriptors)
 
 
 def _map_file(root: Path, relative: Path, read: Callable[[Path], T]) -> T:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -16,6 +18,10 @@ from rlocs_core.interfaces import (
     Segmenter,
 )
 from rlocs_core.registry.discovery import Registry, default_registry
+from rlocs_core.registry.weights import WeightsNotFound
+
+# The stages the learned escalation step replaces (Recipe.learned_step).
+LEARNED_STAGES = ("local_feature", "matcher")
 
 
 @dataclass
@@ -44,6 +50,28 @@ class Components:
         built = {stage: build_component(recipe, stage, registry) for stage in COMPONENT_KINDS}
         return cls(identities=identities, observation_filters=build_filters(recipe, registry),
                    **built)
+
+    def for_learned_step(self, recipe: Recipe, registry: Registry | None = None
+                         ) -> Components | None:
+        """These components with the learned step's local feature and matcher
+        (``recipe.learned_step()``), the others shared; None where the step is off, or where
+        the learned feature's weights are not installed: then a warning says so, once, and
+        everything else runs without the step."""
+        learned = recipe.learned_step()
+        if learned is None:
+            return None
+        registry = registry or default_registry()
+        try:
+            built = {stage: build_component(learned, stage, registry) for stage in LEARNED_STAGES}
+        except WeightsNotFound as error:
+            # stacklevel 1: one place warns, so a map build and a localization in one
+            # process say it once.
+            warnings.warn(f"localization.escalation.learned is skipped: {error}", stacklevel=1)
+            return None
+        identities = {**self.identities, **{
+            stage: registry.get(COMPONENT_KINDS[stage], getattr(learned, stage).plugin).identity(
+                getattr(learned, stage).params) for stage in LEARNED_STAGES}}
+        return dataclasses.replace(self, identities=identities, **built)
 
 
 def build_component(recipe: Recipe, stage: str, registry: Registry | None = None) -> Any:

@@ -37,19 +37,39 @@ def load_recipe(
         _resolve_component(registry, COMPONENT_KINDS[stage], stage, component, blame)
     for where, component in recipe.filters():
         _resolve_component(registry, FILTER_KIND, where, component, blame)
-    _check_matcher_accepts(registry, recipe, blame)
+    _check_matcher_accepts(registry, recipe.local_feature, recipe.matcher, "", blame)
+    _resolve_learned_step(registry, recipe, blame)
     return recipe
 
 
-def _check_matcher_accepts(registry: Registry, recipe: Recipe, blame: Callable[[str], str]
-                           ) -> None:
+def _resolve_learned_step(registry: Registry, recipe: Recipe,
+                          blame: Callable[[str], str]) -> None:
+    """The learned step's local feature and matcher, resolved as the stages' are; its
+    feature must be another than the recipe's own."""
+    learned = recipe.localization.escalation.learned
+    if learned.local_feature is None or learned.matcher is None:
+        return
+    prefix = "localization.escalation.learned."
+    for stage, component in (("local_feature", learned.local_feature),
+                             ("matcher", learned.matcher)):
+        _resolve_component(registry, COMPONENT_KINDS[stage], prefix + stage, component, blame)
+    _check_matcher_accepts(registry, learned.local_feature, learned.matcher, prefix, blame)
+    if learned.enabled and learned.local_feature.plugin == recipe.local_feature.plugin:
+        where = f"{prefix}local_feature.plugin"
+        raise RecipeError(f"{blame(where)}: {where}: {learned.local_feature.plugin} is the "
+                          "recipe's own local feature, so the step would repeat the first "
+                          f"attempt; set {prefix}enabled: false, or name another feature")
+
+
+def _check_matcher_accepts(registry: Registry, feature: Component, matcher: Component,
+                           prefix: str, blame: Callable[[str], str]) -> None:
     """The matcher must suit the local feature (``Matcher.recipe_mismatch``): LightGlue's
     weights are trained for one descriptor, a hybrid needs one matcher per feature."""
-    matcher = registry.get("matcher", recipe.matcher.plugin).cls
-    mismatch = matcher.recipe_mismatch(recipe.local_feature.plugin, recipe.local_feature.params,
-                                       recipe.matcher.params)
+    matcher_class = registry.get("matcher", matcher.plugin).cls
+    mismatch = matcher_class.recipe_mismatch(feature.plugin, feature.params, matcher.params)
     if mismatch is not None:
-        raise RecipeError(f"{blame('matcher.plugin')}: matcher.plugin: {mismatch}")
+        where = f"{prefix}matcher.plugin"
+        raise RecipeError(f"{blame(where)}: {where}: {mismatch}")
 
 
 def _resolve_component(
@@ -83,4 +103,11 @@ def recipe_snapshot(recipe: Recipe, registry: Registry | None = None) -> dict[st
     for where, component in recipe.filters():
         info = registry.get(FILTER_KIND, component.plugin)
         versions[where] = {"package": info.package, "version": info.version}
+    learned = recipe.localization.escalation.learned
+    for stage, component in (("local_feature", learned.local_feature),
+                             ("matcher", learned.matcher)):
+        if component is not None:
+            info = registry.get(COMPONENT_KINDS[stage], component.plugin)
+            versions[f"localization.escalation.learned.{stage}"] = {
+                "package": info.package, "version": info.version}
     return snapshot

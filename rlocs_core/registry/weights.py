@@ -32,6 +32,11 @@ if TYPE_CHECKING:  # torch is imported where used: the registry loads without it
 WEIGHTS_ENV = "RLOCS_WEIGHTS"
 
 
+class WeightsNotFound(InputError):
+    """A bare weights file name is in none of the search directories: the weights are not
+    installed here (an optional step that needs them can be skipped)."""
+
+
 @dataclass(frozen=True)
 class WeightsFile:
     """An official checkpoint: its file name, where it is published and its sha256."""
@@ -100,7 +105,7 @@ def _locate(spec: str, known: Sequence[WeightsFile], default: WeightsFile, downl
         return found
     if download and entry is not None:
         return download_weights(entry)
-    raise InputError(_missing_message(spec, entry))
+    raise WeightsNotFound(_missing_message(spec, entry))
 
 
 def _find_in(directories: Iterable[Path], names: Sequence[str], family: str) -> Path | None:
