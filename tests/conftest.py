@@ -87,6 +87,27 @@ def small_map(small_scene, tmp_path_factory) -> Path:
     return out
 
 
+# Smaller ALIKED inputs for the learned step's maps (the small street is 320x240 anyway).
+LEARNED_CPU = ["localization.escalation.learned.local_feature.params.max_keypoints=1024"]
+
+
+@pytest.fixture(scope="session")
+def learned_small_map(small_scene, tmp_path_factory) -> Path:
+    """The default recipe's map of ``small_scene`` with the learned step's ALIKED part
+    (``LEARNED_CPU``), built with ../shared/weights."""
+    from rlocs_core.mapping import build_map
+    from rlocs_core.registry.recipes import load_recipe
+
+    if not (SHARED / "weights" / "aliked").is_dir():
+        pytest.skip("../shared/weights is absent: ALIKED's weights come with ../shared")
+    out = tmp_path_factory.mktemp("learned-map") / "map"
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("RLOCS_WEIGHTS", str(SHARED / "weights"))
+        build_map(load_recipe(DEFAULT_RECIPE, LEARNED_CPU), small_scene / "mapping", out, None,
+                  show_progress=False)
+    return out
+
+
 CHROMIUM = Path(os.environ.get("RLOCS_CHROMIUM", "/usr/bin/chromium"))
 # Flags for a closed network: without the background-networking ones Chromium keeps
 # trying to reach Google's hosts and floods the log with refused connections.

@@ -25,7 +25,7 @@ from rlocs_core.localization.records import Uncertainty
 from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.recipes import load_recipe
 
-from .conftest import DEFAULT_RECIPE, strecha_scene
+from .conftest import DEFAULT_RECIPE, SHARED, strecha_scene
 
 
 def spread(position_m: float, rotation_deg: float) -> Uncertainty:
@@ -75,11 +75,16 @@ def test_queries_json_has_a_confidence_for_each_returned_pose(small_scene, small
 
 
 @pytest.mark.slow
-def test_queries_of_another_place_get_no_pose(small_map, tmp_path):
+@pytest.mark.parametrize("map_fixture", ["small_map", "learned_small_map"])
+def test_queries_of_another_place_get_no_pose(map_fixture, request, tmp_path, monkeypatch):
     """Every candidate of a Strecha query in the synthetic street's map is a look-alike from
     another place (facades, windows): whatever the escalation tries (conditioning the night
-    ones, every candidate, growing a weak pose), a pose returned would be wrong, so none may
-    be. (Not one Strecha scene in another's map: they share a courtyard.)"""
+    ones, every candidate, growing a weak pose, ALIKED on the map's learned part), a pose
+    returned would be wrong, so none may be. (Not one Strecha scene in another's map: they
+    share a courtyard.)"""
+    small_map = request.getfixturevalue(map_fixture)
+    if map_fixture == "learned_small_map":
+        monkeypatch.setenv("RLOCS_WEIGHTS", str(SHARED / "weights"))
     for name in ("Herz-Jesus-P8", "entry-P10"):
         clean = strecha_scene(name) / "query"
         night = make_night_session(clean, tmp_path / f"{name}-night", NIGHT_PRESETS["night-3"])

@@ -18,11 +18,9 @@ from rlocs_core.localization import Localizer
 from rlocs_core.mapping import build_map
 from rlocs_core.maps.storage import LEARNED_PART, load_map
 from rlocs_core.registry.recipes import load_recipe
-from tests.conftest import DEFAULT_RECIPE, REPO, SHARED
+from tests.conftest import DEFAULT_RECIPE, LEARNED_CPU, REPO, SHARED
 
 ALIKED_WEIGHTS = SHARED / "weights" / "aliked"
-# Small ALIKED inputs keep the step quick on 2 CPU cores; the small street is 320x240 anyway.
-LEARNED_CPU = ["localization.escalation.learned.local_feature.params.max_keypoints=1024"]
 # Every query conditioned, with too few SIFT keypoints for any candidate to reach 12 inliers:
 # SIFT's steps all fail, and the map stays comparable (conditioning changes detection only).
 SIFT_FAILS = ["localization.escalation.conditioning.max_luminance=255",
@@ -37,28 +35,16 @@ def no_weights(tmp_path, monkeypatch):
     monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch-home"))
 
 
-@pytest.fixture(scope="module")
-def learned_map(small_scene, tmp_path_factory):
-    """The default recipe's map of the small street, with ALIKED's part."""
-    if not ALIKED_WEIGHTS.is_dir():
-        pytest.skip("../shared/weights is absent: ALIKED's weights come with ../shared")
-    out = tmp_path_factory.mktemp("learned-map") / "map"
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setenv("RLOCS_WEIGHTS", str(SHARED / "weights"))
-        build_map(load_recipe(DEFAULT_RECIPE, LEARNED_CPU), small_scene / "mapping", out, None,
-                  show_progress=False)
-    return out
-
-
 @pytest.fixture
 def with_weights(monkeypatch):
     monkeypatch.setenv("RLOCS_WEIGHTS", str(SHARED / "weights"))
 
 
-def test_the_map_stores_the_learned_part_beside_the_first(learned_map):
-    scene_map = load_map(learned_map)
+def test_the_map_stores_the_learned_part_beside_the_first(learned_small_map):
+    scene_map = load_map(learned_small_map)
     part = scene_map.learned
-    assert part is not None and (learned_map / LEARNED_PART / "rlocs" / "manifest.json").is_file()
+    assert part is not None
+    assert (learned_small_map / LEARNED_PART / "rlocs" / "manifest.json").is_file()
     assert scene_map.manifest.local_feature.plugin == "sift"
     assert part.manifest.local_feature.plugin == "aliked"
     assert part.manifest.local_feature.params["max_keypoints"] == 1024
@@ -70,8 +56,8 @@ def test_the_map_stores_the_learned_part_beside_the_first(learned_map):
 
 
 def test_a_query_sift_cannot_localize_is_localized_by_the_learned_step(
-        small_scene, learned_map, with_weights):
-    localizer = Localizer(load_map(learned_map),
+        small_scene, learned_small_map, with_weights):
+    localizer = Localizer(load_map(learned_small_map),
                           load_recipe(DEFAULT_RECIPE, [*LEARNED_CPU, *SIFT_FAILS]))
     image = read_session(small_scene / "query_day", require_poses=False).images[0]
     result = localizer.localize_file(image)
@@ -83,13 +69,13 @@ def test_a_query_sift_cannot_localize_is_localized_by_the_learned_step(
     # The pose and its inliers are the learned part's: more than SIFT's 8 keypoints hold.
     assert result.num_inliers >= 12 and result.confidence is not None
     # A query SIFT localizes never reaches the step.
-    plain = Localizer(load_map(learned_map), load_recipe(DEFAULT_RECIPE, LEARNED_CPU))
+    plain = Localizer(load_map(learned_small_map), load_recipe(DEFAULT_RECIPE, LEARNED_CPU))
     assert "learned" not in plain.localize_file(image).escalation
 
 
 def test_a_learned_attempt_that_fails_keeps_the_first_attempts_record(
-        small_scene, learned_map, with_weights):
-    localizer = Localizer(load_map(learned_map),
+        small_scene, learned_small_map, with_weights):
+    localizer = Localizer(load_map(learned_small_map),
                           load_recipe(DEFAULT_RECIPE, [*LEARNED_CPU, *SIFT_FAILS]))
     image = read_session(small_scene / "query_day", require_poses=False).images[0]
     static = np.random.default_rng(4).integers(0, 256, read_image(image.path).shape, np.uint8)
@@ -122,30 +108,30 @@ def test_a_map_without_the_part_is_localized_without_the_step(small_scene, small
     assert "learned" not in localizer.localize_file(image).escalation
 
 
-def test_weights_missing_at_localization_skip_the_step_too(learned_map, no_weights):
+def test_weights_missing_at_localization_skip_the_step_too(learned_small_map, no_weights):
     with pytest.warns(UserWarning, match=SKIPPED):
-        localizer = Localizer(load_map(learned_map), load_recipe(DEFAULT_RECIPE, LEARNED_CPU))
+        localizer = Localizer(load_map(learned_small_map), load_recipe(DEFAULT_RECIPE, LEARNED_CPU))
     assert localizer.learned is None
 
 
-def test_the_warning_is_given_once_per_process(learned_map, no_weights):
+def test_the_warning_is_given_once_per_process(learned_small_map, no_weights):
     recipe = load_recipe(DEFAULT_RECIPE, LEARNED_CPU)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("default")
         for _ in range(3):
-            Localizer(load_map(learned_map), recipe)
+            Localizer(load_map(learned_small_map), recipe)
     assert sum(SKIPPED in str(w.message) for w in caught) == 1
 
 
-def test_a_learned_part_built_with_other_params_is_refused(learned_map, with_weights):
+def test_a_learned_part_built_with_other_params_is_refused(learned_small_map, with_weights):
     recipe = load_recipe(DEFAULT_RECIPE)  # max_keypoints 4096, the map's part 1024
     with pytest.raises(InputError, match=r"the map's learned part .*local_feature aliked"):
-        Localizer(load_map(learned_map), recipe)
+        Localizer(load_map(learned_small_map), recipe)
 
 
-def test_a_damaged_learned_part_is_named(learned_map, tmp_path):
+def test_a_damaged_learned_part_is_named(learned_small_map, tmp_path):
     copy = tmp_path / "map"
-    shutil.copytree(learned_map, copy)
+    shutil.copytree(learned_small_map, copy)
     (copy / LEARNED_PART / "rlocs" / "tracks.npy").unlink()
     with pytest.raises(InputError, match=r"learned/rlocs/tracks\.npy is missing; rebuild"):
         load_map(copy)
