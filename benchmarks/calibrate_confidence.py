@@ -78,7 +78,7 @@ def samples_of(records: list[dict[str, Any]], errors: dict[str, QueryError] | No
         right = error is not None and (error.position_error_m <= COARSE[0]
                                        and error.rotation_error_deg <= COARSE[1])
         found.append({"group": group, "map": map_name, "variant": variant,
-                      "name": record["name"],
+                      "name": record["name"], "escalation": record["escalation"],
                       "features": features, "right": bool(right)})
     return found
 

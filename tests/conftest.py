@@ -87,8 +87,10 @@ def small_map(small_scene, tmp_path_factory) -> Path:
     return out
 
 
-# Smaller ALIKED inputs for the learned step's maps (the small street is 320x240 anyway).
-LEARNED_CPU = ["localization.escalation.learned.local_feature.params.max_keypoints=1024"]
+# Smaller ALIKED inputs for the learned step on 2 CPU cores: the small street is 320x240
+# anyway, a Strecha query (3072x2048) is extracted at 640 px instead of 1024.
+LEARNED_CPU = ["localization.escalation.learned.local_feature.params.max_keypoints=1024",
+               "localization.escalation.learned.local_feature.params.max_size=640"]
 
 
 @pytest.fixture(scope="session")

@@ -75,8 +75,12 @@ def test_queries_json_has_a_confidence_for_each_returned_pose(small_scene, small
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("map_fixture", ["small_map", "learned_small_map"])
-def test_queries_of_another_place_get_no_pose(map_fixture, request, tmp_path, monkeypatch):
+# Through the learned step every look-alike query is localized twice (SIFT, then ALIKED): one
+# scene keeps that run short, the SIFT-only run takes both.
+@pytest.mark.parametrize(("map_fixture", "scenes"), [
+    ("small_map", ("Herz-Jesus-P8", "entry-P10")), ("learned_small_map", ("Herz-Jesus-P8",))])
+def test_queries_of_another_place_get_no_pose(map_fixture, scenes, request, tmp_path,
+                                              monkeypatch):
     """Every candidate of a Strecha query in the synthetic street's map is a look-alike from
     another place (facades, windows): whatever the escalation tries (conditioning the night
     ones, every candidate, growing a weak pose, ALIKED on the map's learned part), a pose
@@ -85,7 +89,7 @@ def test_queries_of_another_place_get_no_pose(map_fixture, request, tmp_path, mo
     small_map = request.getfixturevalue(map_fixture)
     if map_fixture == "learned_small_map":
         monkeypatch.setenv("RLOCS_WEIGHTS", str(SHARED / "weights"))
-    for name in ("Herz-Jesus-P8", "entry-P10"):
+    for name in scenes:
         clean = strecha_scene(name) / "query"
         night = make_night_session(clean, tmp_path / f"{name}-night", NIGHT_PRESETS["night-3"])
         for label, query in (("clean", clean), ("night-3", night)):
