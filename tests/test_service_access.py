@@ -77,7 +77,7 @@ def test_a_stalled_upload_gets_408_and_gives_its_place_back(small_map):
     with start_service(small_map, upload_timeout_s=0.5) as url:
         host, port = url.removeprefix("http://").split(":")
         with socket.create_connection((host, int(port)), timeout=30) as connection:
-            connection.sendall(b"POST /v1/localize HTTP/1.1\r\nHost: rlocs\r\n"
+            connection.sendall(b"POST /v1/localize HTTP/1.1\r\nHost: 127.0.0.1\r\n"
                                b"Content-Type: multipart/form-data; boundary=b\r\n"
                                b"Content-Length: 100000\r\n\r\n--b\r\n")  # then nothing
             answer = _read_response(connection)

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from rlocs_core.service.camera_fields import parse_camera, parse_numbers
 from rlocs_core.service.errors import RequestError
-from rlocs_core.service.pool import LocalizerPool
+from rlocs_core.service.pool import JobAborted, JobTimeout, LocalizerPool
 from rlocs_core.service.upload import check_size, decode, read_header
 
 
@@ -58,6 +58,52 @@ def test_a_failing_job_fails_its_future_and_the_worker_goes_on():
     assert pool.submit(lambda owned: "still here").result(10) == "still here"
     assert pool.stats()["busy"] == 0
     pool.close()
+
+
+@pytest.mark.parametrize("kind", [SystemExit, KeyboardInterrupt, GeneratorExit])
+def test_a_base_exception_fails_its_future_and_the_worker_goes_on(kind):
+    pool = LocalizerPool(Counter, workers=1, queue_limit=0)
+
+    def exits(owned: Counter) -> None:
+        raise kind("from a plugin")
+
+    with pytest.raises(JobAborted, match=kind.__name__) as aborted:
+        pool.submit(exits).result(10)
+    assert isinstance(aborted.value.__cause__, kind)
+    assert pool.submit(lambda owned: "still here").result(10) == "still here"
+    assert pool.stats()["busy"] == 0
+    pool.close()
+
+
+def test_a_job_past_its_timeout_fails_and_its_worker_is_replaced_up_to_a_bound():
+    Counter.made = 0
+    gate = threading.Event()
+    pool = LocalizerPool(Counter, workers=1, queue_limit=0, job_timeout_s=0.3)
+    try:
+        stuck = [pool.submit(lambda owned: gate.wait(60)) for _ in range(2)]
+        for future in stuck:  # the second on the first one's replacement
+            with pytest.raises(JobTimeout, match=r"0\.3 s"):
+                future.result(10)
+        assert pool.stats()["stuck"] == 2
+        # One replacement only (as many as workers): the third job waits for a worker.
+        assert Counter.made == 1 + 1
+        waiting = pool.submit(lambda owned: "served")
+        time.sleep(0.5)
+        assert not waiting.done()
+        gate.set()  # the stuck jobs return: their threads retire, the live worker serves
+        assert waiting.result(10) == "served"
+        _wait_until(lambda: pool.stats()["stuck"] == 0)
+        assert pool.stats()["busy"] == 0
+    finally:
+        gate.set()
+        pool.close()
+
+
+def _wait_until(condition, timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
 
 
 def test_retry_after_follows_the_mean_job_time_and_the_admitted_work():

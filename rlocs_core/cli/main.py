@@ -366,8 +366,17 @@ def _add_serve_command(add_command: Callable[..., argparse.ArgumentParser]) -> N
                        help="largest width x height, checked before decoding (413 above)")
     serve.add_argument("--upload-timeout", type=float, default=default.upload_timeout_s,
                        metavar="SECONDS", help="longest pause within an upload (408 after)")
+    serve.add_argument("--upload-deadline", type=float, default=default.upload_deadline_s,
+                       metavar="SECONDS", help="longest time for a whole upload (408 after)")
+    serve.add_argument("--header-timeout", type=float, default=default.header_timeout_s,
+                       metavar="SECONDS", help="longest time for a request's headers "
+                       "(the connection is closed after)")
+    serve.add_argument("--job-timeout", type=float, default=default.job_timeout_s,
+                       metavar="SECONDS", help="longest localization of one upload (504 "
+                       "after; the worker is replaced)")
     serve.add_argument("--token-file", type=Path, default=None,
-                       help="require `Authorization: Bearer TOKEN`, TOKEN read from this file")
+                       help="require `Authorization: Bearer TOKEN`, TOKEN read from this file "
+                       "(needed for a --host that is not a loopback address)")
     serve.set_defaults(handler=_deferred("rlocs_core.service.command", "command_serve"))
 
 

@@ -23,6 +23,8 @@ from rlocs_core.service.errors import RequestError, install_error_handlers
 from rlocs_core.service.guard import LOCALIZE_PATH, RequestGuard
 from rlocs_core.service.loading import Service, load_service
 from rlocs_core.service.page import mount_page
+from rlocs_core.service.pool import JobTimeout
+from rlocs_core.service.redact import public_text
 from rlocs_core.service.schemas import (
     ErrorBody,
     HealthResponse,
@@ -80,7 +82,7 @@ def _add_info_routes(app: FastAPI, service: Service) -> None:
 
 def _add_localize_route(app: FastAPI, service: Service) -> None:
     @app.post(LOCALIZE_PATH, response_model=LocalizeResponse, dependencies=[Depends(_bearer)],
-              responses=_errors(400, 401, 408, 413, 415, 422, 500, 503))
+              responses=_errors(400, 401, 403, 408, 413, 415, 422, 500, 503, 504))
     async def localize(
         image: Annotated[UploadFile, File(description="the photo, JPEG or PNG")],
         model: Annotated[str, Form(description="camera model: SIMPLE_PINHOLE, PINHOLE, "
@@ -109,7 +111,12 @@ async def _run(service: Service, job) -> dict[str, Any]:
     except RequestError:
         raise
     except RlocsError as error:  # e.g. a plugin that refuses this input
-        raise RequestError(422, "invalid_input", None, str(error)) from None
+        log.warning("a plugin refused an upload: %s", error)  # the full paths, for the operator
+        raise RequestError(422, "invalid_input", None, public_text(str(error))) from None
+    except JobTimeout as error:
+        raise RequestError(504, "job_timeout", None, f"{error} (--job-timeout); the worker "
+                           "was replaced, the upload may be one the plugins cannot handle"
+                           ) from None
     except Exception:
         log.exception("localizing an upload failed")
         raise RequestError(500, "internal", None, "localization failed inside the server; "

@@ -13,6 +13,7 @@ from rlocs_core.config.validation import format_validation_error
 from rlocs_core.errors import InputError
 from rlocs_core.localization.session import localization_recipe
 from rlocs_core.service.app import create_app
+from rlocs_core.service.hosts import require_token_off_loopback
 from rlocs_core.service.loading import load_service
 from rlocs_core.service.server import uvicorn_config
 from rlocs_core.service.settings import ServiceSettings, read_token
@@ -24,12 +25,16 @@ def settings_from_args(args: Any) -> ServiceSettings:
               "queue_limit": args.queue_limit, "max_image_bytes": args.max_image_bytes,
               "max_image_pixels": args.max_image_pixels,
               "upload_timeout_s": args.upload_timeout,
+              "upload_deadline_s": args.upload_deadline,
+              "header_timeout_s": args.header_timeout, "job_timeout_s": args.job_timeout,
               "token": read_token(args.token_file) if args.token_file else None}
     try:
-        return ServiceSettings(**values)
+        settings = ServiceSettings(**values)
     except ValidationError as error:
         # Field names are the options' with "-" for "_" (queue_limit: --queue-limit).
         raise InputError(format_validation_error(error, "rlocs serve", ServiceSettings)) from None
+    require_token_off_loopback(settings.host, settings.token)  # before the map is loaded
+    return settings
 
 
 def command_serve(args: Any) -> None:

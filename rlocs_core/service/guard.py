@@ -1,20 +1,25 @@
 """Checks made when a request's headers arrive, before its body is read.
 
-For ``/v1/*`` but ``/v1/health``: the bearer token, when one is set (401). For
-``POST /v1/localize`` also: a declared ``Content-Length`` over the limit (413), a place in
-the pool (503 + ``Retry-After``); then the body is read through a ``receive`` that stops
-past the limit (413, for uploads without ``Content-Length``) and when the client stalls
-(408). Pure ASGI, so that nothing is buffered before these checks.
+Without a token, for every path: a loopback ``Host`` (400) and no foreign ``Origin`` (403),
+see ``hosts``. For ``/v1/*`` but ``/v1/health``: the bearer token, when one is set (401).
+For ``POST /v1/localize`` also: a declared ``Content-Length`` over the limit (413), a place
+in the pool (503 + ``Retry-After``); then the body is read through a ``receive`` that stops
+past the limit (413, for uploads without ``Content-Length``), when the client stalls and
+when the whole upload takes longer than its deadline (408). Pure ASGI, so that nothing is
+buffered before these checks. (The deadline for the headers themselves is the server's:
+``server.HeaderDeadlineProtocol``.)
 """
 
 from __future__ import annotations
 
 import asyncio
 import hmac
+import time
 from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Any
 
 from rlocs_core.service.errors import RequestError
+from rlocs_core.service.hosts import authority_host, is_loopback, origin_host
 from rlocs_core.service.pool import LocalizerPool
 from rlocs_core.service.settings import ServiceSettings
 from rlocs_core.service.upload import too_large
@@ -44,6 +49,7 @@ class RequestGuard:
             await self.app(scope, receive, send)
             return
         try:
+            self._check_host(scope)
             self._check_token(scope)
             if scope["path"] != LOCALIZE_PATH or scope["method"] != "POST":
                 await self.app(scope, receive, send)
@@ -60,6 +66,23 @@ class RequestGuard:
             await self.app(scope, self._capped(receive), send)
         finally:
             self.pool.release()
+
+    def _check_host(self, scope: Scope) -> None:
+        """Without a token: only requests to a loopback name, from no page of another host
+        (DNS rebinding gives a foreign Host, a cross-site POST a foreign Origin)."""
+        if self.settings.token is not None:
+            return
+        host = (_header(scope, b"host") or b"").decode("latin-1")
+        if not is_loopback(authority_host(host)):
+            raise RequestError(400, "untrusted_host", "Host",
+                               f"Host {host!r} is not a loopback name: without --token-file "
+                               "this server answers only requests to localhost or 127.0.0.1")
+        origin = _header(scope, b"origin")
+        if origin is not None and not is_loopback(origin_host(origin.decode("latin-1"))):
+            raise RequestError(403, "cross_origin", "Origin",
+                               f"requests from the page {origin.decode('latin-1')!r} are "
+                               "refused: without --token-file only pages of this machine may "
+                               "call this server")
 
     def _check_token(self, scope: Scope) -> None:
         token = self.settings.token
@@ -89,18 +112,20 @@ class RequestGuard:
                             "image and the form fields); send a smaller image")
 
     def _capped(self, receive: Receive) -> Receive:
-        """``receive`` that raises 413 past the body limit and 408 when the client stalls."""
+        """``receive`` that raises 413 past the body limit, and 408 when the client stalls
+        or the whole upload outlasts its deadline (counted from the headers)."""
         read, complete = 0, False
+        deadline = time.monotonic() + self.settings.upload_deadline_s
 
         async def capped() -> Message:
             nonlocal read, complete
             if complete:  # after the body, only a disconnect can come: no deadline
                 return await receive()
+            wait = min(self.settings.upload_timeout_s, deadline - time.monotonic())
             try:
-                message = await asyncio.wait_for(receive(), self.settings.upload_timeout_s)
+                message = await asyncio.wait_for(receive(), max(wait, 0.0))
             except TimeoutError:
-                raise RequestError(408, "timeout", None, "the upload stalled for "
-                                   f"{self.settings.upload_timeout_s:g} s; send it again") from None
+                raise self._timeout(stalled=wait >= self.settings.upload_timeout_s) from None
             read += len(message.get("body", b""))
             complete = message["type"] != "http.request" or not message.get("more_body", False)
             if read > self.body_limit:
@@ -110,6 +135,13 @@ class RequestGuard:
 
         return capped
 
+    def _timeout(self, stalled: bool) -> RequestError:
+        if stalled:
+            why = f"the upload stalled for {self.settings.upload_timeout_s:g} s"
+        else:
+            why = (f"the upload took longer than {self.settings.upload_deadline_s:g} s in "
+                   "all (--upload-deadline)")
+        return RequestError(408, "timeout", None, f"{why}; send it again")
 
 def _header(scope: Scope, name: bytes) -> bytes | None:
     for key, value in scope["headers"]:

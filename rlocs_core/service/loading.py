@@ -15,6 +15,7 @@ from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.discovery import Registry, default_registry
 from rlocs_core.registry.recipes import recipe_snapshot
 from rlocs_core.service.pool import LocalizerPool
+from rlocs_core.service.redact import public_value
 from rlocs_core.service.schemas import MapImageRecord, MapResponse
 from rlocs_core.service.settings import ServiceSettings
 
@@ -38,14 +39,16 @@ def load_service(map_dir: Path, recipe: Recipe, settings: ServiceSettings,
     scene_map = load_map(Path(map_dir))
     retriever = Retriever(scene_map, recipe.retrieval)  # one retrieval index for all workers
     pool = LocalizerPool(lambda: localizer_class(scene_map, recipe, registry, retriever),
-                         settings.workers, settings.queue_limit)
+                         settings.workers, settings.queue_limit, settings.job_timeout_s)
     return Service(settings, pool, describe_map(Path(map_dir), scene_map,
                                                 recipe_snapshot(recipe, registry)))
 
 
 def describe_map(map_dir: Path, scene_map: SceneMap, snapshot: dict[str, Any]) -> MapResponse:
-    """``GET /v1/map``: the map's images and points, the recipe and the plugin versions."""
-    recipe = {key: value for key, value in snapshot.items() if key != SNAPSHOT_VERSIONS_KEY}
+    """``GET /v1/map``: the map's images and points, the recipe (its absolute paths cut to
+    their names) and the plugin versions."""
+    recipe = {key: public_value(value) for key, value in snapshot.items()
+              if key != SNAPSHOT_VERSIONS_KEY}
     return MapResponse(
         map=map_dir.resolve().name,
         num_images=len(scene_map.images),

@@ -140,6 +140,8 @@ class HealthResponse(BaseModel):
     admitted: int = Field(description="localize requests in the service (reading, waiting, "
                           "running)")
     capacity: int = Field(description="workers + queue limit: more concurrent requests get 503")
+    stuck: int = Field(0, description="workers still running a job past --job-timeout (each "
+                       "replaced while no more than `workers` are stuck)")
     uptime_s: float
 
 
@@ -148,8 +150,8 @@ class ErrorBody(BaseModel):
 
     status: int
     error: str = Field(description="short code: missing_field, invalid_field, not_an_image, "
-                       "damaged_image, too_large, unauthorized, busy, timeout, bad_request, "
-                       "not_found, internal")
+                       "damaged_image, too_large, unauthorized, untrusted_host, cross_origin, "
+                       "busy, timeout, job_timeout, bad_request, not_found, internal")
     field: str | None = Field(description="the form field at fault (image, model, width, "
                               "height, params, name), or null")
     message: str = Field(description="what is wrong and how to fix it")

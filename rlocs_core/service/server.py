@@ -3,14 +3,20 @@ thread (tests, notebooks)."""
 
 from __future__ import annotations
 
+import asyncio
 import threading
 import time
+from functools import partial
 from types import TracebackType
+from typing import Any
 
+import h11
 import uvicorn
 from fastapi import FastAPI
+from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from rlocs_core.service.app import create_app
+from rlocs_core.service.hosts import require_token_off_loopback
 from rlocs_core.service.loading import Service
 from rlocs_core.service.settings import ServiceSettings
 
@@ -19,10 +25,64 @@ from rlocs_core.service.settings import ServiceSettings
 CONNECTIONS_BEYOND_CAPACITY = 256
 
 
+class HeaderDeadlineProtocol(H11Protocol):
+    """uvicorn's h11 protocol, closing a connection whose request headers have not all
+    arrived ``header_timeout_s`` after it opened (or after its previous answer).
+
+    uvicorn has no such deadline: its keep-alive timer stops at the first byte, so a client
+    sending headers a byte at a time (slowloris) kept its connection, and enough of them
+    filled uvicorn's connection limit. The guard cannot see them: a request reaches the app
+    only once its headers are complete.
+    """
+
+    def __init__(self, *args: Any, header_timeout_s: float, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.header_timeout_s = header_timeout_s
+        self._header_deadline: asyncio.TimerHandle | None = None
+
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        self._arm_header_deadline()
+
+    def data_received(self, data: bytes) -> None:
+        super().data_received(data)
+        if self.conn.their_state is not h11.IDLE:  # the headers are in
+            self._disarm_header_deadline()
+
+    def on_response_complete(self) -> None:
+        super().on_response_complete()
+        if self.conn.their_state is h11.IDLE:  # kept alive: the next headers get a deadline
+            self._arm_header_deadline()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._disarm_header_deadline()
+        super().connection_lost(exc)
+
+    def _arm_header_deadline(self) -> None:
+        self._disarm_header_deadline()
+        self._header_deadline = self.loop.call_later(self.header_timeout_s,
+                                                     self._headers_too_slow)
+
+    def _disarm_header_deadline(self) -> None:
+        if self._header_deadline is not None:
+            self._header_deadline.cancel()
+            self._header_deadline = None
+
+    def _headers_too_slow(self) -> None:
+        if self.conn.their_state is h11.IDLE and not self.transport.is_closing():
+            self.logger.info("closing a connection whose headers took over %g s",
+                             self.header_timeout_s)
+            self.transport.close()
+
+
 def uvicorn_config(app: FastAPI, settings: ServiceSettings,
                    log_level: str = "info") -> uvicorn.Config:
+    """uvicorn's settings for ``settings``; refuses a non-loopback host without a token."""
+    require_token_off_loopback(settings.host, settings.token)
     capacity = settings.workers + settings.queue_limit
+    protocol = partial(HeaderDeadlineProtocol, header_timeout_s=settings.header_timeout_s)
     return uvicorn.Config(app, host=settings.host, port=settings.port, log_level=log_level,
+                          http=protocol,  # type: ignore[arg-type]
                           limit_concurrency=capacity + CONNECTIONS_BEYOND_CAPACITY,
                           timeout_graceful_shutdown=30)
 

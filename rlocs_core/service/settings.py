@@ -27,6 +27,15 @@ class ServiceSettings(BaseModel):
         40_000_000, ge=1, description="largest width x height, checked before decoding")
     upload_timeout_s: float = Field(
         30.0, gt=0, description="longest wait for the next piece of an upload (then 408)")
+    upload_deadline_s: float = Field(
+        120.0, gt=0, description="longest time for a whole upload, from its headers to its "
+        "last byte (then 408): a client trickling bytes cannot hold a place for longer")
+    header_timeout_s: float = Field(
+        10.0, gt=0, description="longest time for a request's headers to arrive (then the "
+        "connection is closed)")
+    job_timeout_s: float = Field(
+        300.0, gt=0, description="longest localization of one upload on a worker (then 504 "
+        "and the worker is replaced)")
     token: str | None = Field(None, repr=False, description="bearer token; None: no auth")
 
 

@@ -1,0 +1,281 @@
+"""The service under abuse (docs/robustness.md, "The service under abuse"): clients that
+trickle bytes, web pages that reach a token-less server by DNS rebinding or cross-site
+posts, answers that would show the server's paths, and plugins that raise what is no
+Exception or never return. Real uvicorn servers on loopback, real sockets."""
+
+from __future__ import annotations
+
+import select
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from fastapi import FastAPI
+
+from rlocs_core.errors import InputError
+from rlocs_core.localization import Localizer, QueryResult
+from rlocs_core.maps.storage import RECIPE_SNAPSHOT, load_map
+from rlocs_core.registry.recipes import load_recipe, recipe_snapshot
+from rlocs_core.service.loading import describe_map
+from rlocs_core.service.server import uvicorn_config
+from rlocs_core.service.settings import ServiceSettings
+
+from .test_service_access import TOKEN, _gated_localizer, _read_response, _wait_for
+from .test_service_api import day_queries, start_service, upload
+
+MULTIPART_HEAD = (b"POST /v1/localize HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+                  b"Content-Type: multipart/form-data; boundary=b\r\n"
+                  b"Content-Length: 100000\r\n\r\n")
+
+
+def _address(url: str) -> tuple[str, int]:
+    host, port = url.removeprefix("http://").split(":")
+    return host, int(port)
+
+
+def _trickle(connection: socket.socket, data: bytes, every_s: float, limit_s: float) -> float:
+    """Send ``data`` a byte every ``every_s`` until the server answers or closes; the
+    seconds that took (``limit_s`` at most)."""
+    start = time.monotonic()
+    for byte in data:
+        if select.select([connection], [], [], every_s)[0]:
+            break  # the server spoke (or closed)
+        try:
+            connection.sendall(bytes([byte]))
+        except OSError:  # closed by the server
+            break
+        assert time.monotonic() - start < limit_s, "the slow client was never cut off"
+    return time.monotonic() - start
+
+
+def _closed_by_server(connection: socket.socket) -> bool:
+    try:
+        return connection.recv(65536) == b""
+    except ConnectionResetError:
+        return True
+
+
+# 1. Slow clients ----------------------------------------------------------------------
+
+
+def test_a_trickled_upload_is_cut_at_its_deadline_and_holds_no_worker(small_map,
+                                                                      small_scene):
+    """One byte every 0.2 s never trips the 1 s per-read timeout; the 2 s deadline for the
+    whole upload ends it, and its place (the only one) is given back."""
+    image = day_queries(small_scene)[0][0]
+    with start_service(small_map, workers=1, queue_limit=0, upload_timeout_s=1.0,
+                       upload_deadline_s=2.0) as url, httpx.Client(
+            base_url=url, timeout=120) as client, socket.create_connection(
+            _address(url), timeout=30) as connection:
+        connection.sendall(MULTIPART_HEAD)
+        seen: list[dict[str, Any]] = []
+        watcher = threading.Thread(target=lambda: (time.sleep(1.0), seen.append(
+            client.get("/v1/health").json()), seen.append(
+            client.post("/v1/localize", **upload(image)).json())))
+        watcher.start()
+        seconds = _trickle(connection, b"--b\r\n" + b"x" * 1000, every_s=0.2, limit_s=20)
+        answer = _read_response(connection)
+        watcher.join(60)
+        assert answer.startswith("HTTP/1.1 408"), answer
+        assert "in all" in answer and '"error":"timeout"' in answer
+        assert seconds < 2.0 + 1.5
+        # While it trickled it held the one place, but no worker; then gave the place back.
+        assert (seen[0]["admitted"], seen[0]["busy"]) == (1, 0)
+        assert seen[1]["error"] == "busy"
+        assert client.get("/v1/health").json()["admitted"] == 0
+        assert client.post("/v1/localize", **upload(image)).json()["localized"]
+
+
+@pytest.mark.parametrize("after_an_answer", [False, True], ids=["new", "kept-alive"])
+def test_slow_headers_are_cut_at_the_header_deadline(small_map, after_an_answer):
+    """Slowloris: headers a byte at a time never reach the guard; the server closes the
+    connection 1 s (--header-timeout) after it opened or after its previous answer, and
+    meanwhile others are served."""
+    with start_service(small_map, header_timeout_s=1.0) as url, socket.create_connection(
+            _address(url), timeout=30) as connection:
+        if after_an_answer:
+            connection.sendall(b"GET /v1/health HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+            assert _read_response(connection).startswith("HTTP/1.1 200")
+        seconds: list[float] = []
+        slow = threading.Thread(target=lambda: seconds.append(_trickle(
+            connection, b"GET /v1/map HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Pad: " + b"a" * 500,
+            every_s=0.1, limit_s=20)))
+        slow.start()
+        health = httpx.get(f"{url}/v1/health", timeout=30)
+        slow.join(30)
+        assert health.status_code == 200 and health.json()["admitted"] == 0
+        assert _closed_by_server(connection)
+        assert seconds[0] < 1.0 + 1.5
+
+
+# 2. DNS rebinding and cross-site posts ---------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def open_url(small_map) -> str:
+    with start_service(small_map) as url:
+        yield url
+
+
+@pytest.mark.parametrize(("host", "status"), [
+    ("evil.example", 400), ("evil.example:8000", 400), ("127.0.0.1.evil.example", 400),
+    ("localhost.evil.example", 400), ("10.0.0.1", 400),
+    ("localhost", 200), ("127.0.0.1:8000", 200), ("[::1]:8000", 200), ("127.1.2.3", 200),
+])
+def test_without_a_token_only_loopback_host_names_are_answered(open_url, host, status):
+    for path in ("/v1/map", "/v1/health", "/"):
+        response = httpx.get(f"{open_url}{path}", headers={"Host": host})
+        assert response.status_code == status, (path, response.text)
+    if status == 400:
+        assert response.json()["error"] == "untrusted_host"
+        assert response.json()["field"] == "Host"
+
+
+@pytest.mark.parametrize(("origin", "status"), [
+    ("http://evil.example", 403), ("null", 403), ("http://127.0.0.1.evil.example", 403),
+    ("http://127.0.0.1:8000", 415), ("http://localhost:5173", 415),
+])
+def test_without_a_token_pages_of_other_hosts_cannot_post(open_url, small_scene, origin,
+                                                          status):
+    image = day_queries(small_scene)[0][0]
+    response = httpx.post(f"{open_url}/v1/localize", headers={"Origin": origin},
+                          **upload(image, b"not an image"))
+    assert response.status_code == status, response.text
+    if status == 403:
+        assert (response.json()["error"], response.json()["field"]) == ("cross_origin",
+                                                                         "Origin")
+
+
+def test_with_a_token_any_host_may_call_with_it(small_map):
+    with start_service(small_map, token=TOKEN) as url:
+        headers = {"Host": "relocalize.example.org", "Origin": "https://app.example.org"}
+        assert httpx.get(f"{url}/v1/map", headers=headers).status_code == 401
+        headers["Authorization"] = f"Bearer {TOKEN}"
+        assert httpx.get(f"{url}/v1/map", headers=headers).status_code == 200
+
+
+def test_no_token_off_loopback_is_refused():
+    with pytest.raises(InputError, match="--token-file"):
+        uvicorn_config(FastAPI(), ServiceSettings(host="0.0.0.0"))
+    uvicorn_config(FastAPI(), ServiceSettings(host="0.0.0.0", token=TOKEN))
+    uvicorn_config(FastAPI(), ServiceSettings(host="::1"))
+
+
+def test_serve_on_all_addresses_without_a_token_exits_2_before_loading(small_map):
+    """In a subprocess: a server that did start would have to be killed."""
+    rlocs = Path(sys.executable).with_name("rlocs")
+    done = subprocess.run([str(rlocs), "serve", str(small_map), "--host", "0.0.0.0",
+                           "--port", "0"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert "not a loopback address" in done.stderr and "--token-file" in done.stderr
+    assert "loading map" not in done.stderr
+
+
+# 3. Paths in answers ---------------------------------------------------------------------
+
+
+def _refusing_localizer(message: str) -> type[Localizer]:
+    class RefusingLocalizer(Localizer):
+        """As a plugin that cannot find its weights refuses every query."""
+
+        def localize(self, *args: Any, **kwargs: Any) -> QueryResult:
+            raise InputError(message)
+
+    return RefusingLocalizer
+
+
+def test_a_plugin_error_is_answered_without_the_servers_paths(small_map, small_scene,
+                                                              tmp_path):
+    weights = tmp_path / "alice" / "models" / "aliked-n16.pth"
+    message = f"local_feature aliked: the weights {weights} are missing; install them"
+    with start_service(small_map, localizer_class=_refusing_localizer(message)) as url:
+        response = httpx.post(f"{url}/v1/localize", timeout=120,
+                              **upload(day_queries(small_scene)[0][0]))
+    assert response.status_code == 422
+    body = response.json()
+    assert body["error"] == "invalid_input"
+    assert body["message"] == ("local_feature aliked: the weights aliked-n16.pth are "
+                               "missing; install them")
+    assert str(tmp_path) not in response.text
+
+
+def test_the_map_description_shows_no_absolute_path(small_map):
+    key = "localization.escalation.learned.local_feature.params.weights"
+    recipe = load_recipe(small_map / RECIPE_SNAPSHOT,
+                         [f"{key}=/home/alice/weights/aliked-n16.pth"])
+    info = describe_map(small_map, load_map(small_map), recipe_snapshot(recipe))
+    learned = info.recipe["localization"]["escalation"]["learned"]
+    assert learned["local_feature"]["params"]["weights"] == "aliked-n16.pth"
+    assert "/home/alice" not in info.model_dump_json()
+    assert info.map == small_map.name
+
+
+# 4. Plugins that raise what is no Exception, or never return ------------------------------
+
+
+class PluginExit(BaseException):
+    """What a plugin could raise: no Exception, so `except Exception` lets it through."""
+
+
+def _exiting_localizer(kind: type[BaseException]) -> type[Localizer]:
+    class ExitingLocalizer(Localizer):
+        calls = 0
+
+        def localize(self, *args: Any, **kwargs: Any) -> QueryResult:
+            ExitingLocalizer.calls += 1
+            if ExitingLocalizer.calls == 1:
+                raise kind("a plugin gave up")
+            return super().localize(*args, **kwargs)
+
+    return ExitingLocalizer
+
+
+@pytest.mark.parametrize("kind", [SystemExit, KeyboardInterrupt, PluginExit])
+def test_a_base_exception_in_a_plugin_is_a_500_and_the_worker_lives(small_map, small_scene,
+                                                                    kind):
+    image = day_queries(small_scene)[0][0]
+    with start_service(small_map, workers=1, queue_limit=0,
+                       localizer_class=_exiting_localizer(kind)) as url, httpx.Client(
+            base_url=url, timeout=60) as client:
+        failed = client.post("/v1/localize", **upload(image))
+        assert failed.status_code == 500 and failed.json()["error"] == "internal"
+        health = client.get("/v1/health").json()
+        assert (health["admitted"], health["busy"]) == (0, 0)
+        assert client.post("/v1/localize", **upload(image)).json()["localized"]
+
+
+def test_a_job_past_its_timeout_is_a_504_and_a_new_worker_takes_over(small_map,
+                                                                     small_scene):
+    gate = threading.Event()  # the first query waits here, as on a plugin that hangs
+    image = day_queries(small_scene)[0][0]
+
+    class HangingOnce(_gated_localizer(gate)):
+        hung = False
+
+        def localize(self, *args: Any, **kwargs: Any) -> QueryResult:
+            if HangingOnce.hung:
+                return Localizer.localize(self, *args, **kwargs)
+            HangingOnce.hung = True
+            return super().localize(*args, **kwargs)
+
+    try:
+        with start_service(small_map, workers=1, queue_limit=0, job_timeout_s=1.0,
+                           localizer_class=HangingOnce) as url, httpx.Client(
+                base_url=url, timeout=60) as client:
+            start = time.monotonic()
+            hung = client.post("/v1/localize", **upload(image))
+            assert hung.status_code == 504 and hung.json()["error"] == "job_timeout"
+            assert time.monotonic() - start < 1.0 + 10  # not the 120 s of the gate
+            assert client.get("/v1/health").json()["stuck"] == 1
+            # The only worker is stuck, yet the next upload is localized: by its replacement.
+            assert client.post("/v1/localize", **upload(image)).json()["localized"]
+            gate.set()
+            _wait_for(lambda: client.get("/v1/health").json()["stuck"] == 0)
+    finally:
+        gate.set()
