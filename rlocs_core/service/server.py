@@ -32,7 +32,8 @@ class HeaderDeadlineProtocol(H11Protocol):
     uvicorn has no such deadline: its keep-alive timer stops at the first byte, so a client
     sending headers a byte at a time (slowloris) kept its connection, and enough of them
     filled uvicorn's connection limit. The guard cannot see them: a request reaches the app
-    only once its headers are complete.
+    only once its headers are complete. (So the service runs on h11 even where httptools is
+    installed.)
     """
 
     def __init__(self, *args: Any, header_timeout_s: float, **kwargs: Any) -> None:
