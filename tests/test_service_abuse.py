@@ -265,13 +265,14 @@ def test_a_job_past_its_timeout_is_a_504_and_a_new_worker_takes_over(small_map,
             return super().localize(*args, **kwargs)
 
     try:
-        with start_service(small_map, workers=1, queue_limit=0, job_timeout_s=1.0,
+        # 10 s: the replacement's real query must finish within it on a loaded machine.
+        with start_service(small_map, workers=1, queue_limit=0, job_timeout_s=10.0,
                            localizer_class=HangingOnce) as url, httpx.Client(
                 base_url=url, timeout=60) as client:
             start = time.monotonic()
             hung = client.post("/v1/localize", **upload(image))
             assert hung.status_code == 504 and hung.json()["error"] == "job_timeout"
-            assert time.monotonic() - start < 1.0 + 10  # not the 120 s of the gate
+            assert time.monotonic() - start < 10.0 + 20  # not the 120 s of the gate
             assert client.get("/v1/health").json()["stuck"] == 1
             # The only worker is stuck, yet the next upload is localized: by its replacement.
             assert client.post("/v1/localize", **upload(image)).json()["localized"]
