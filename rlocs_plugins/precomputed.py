@@ -21,11 +21,11 @@ from rlocs_core.errors import InputError
 from rlocs_core.interfaces import GlobalDescriptor
 
 if TYPE_CHECKING:  # kapture is imported where files are read: the registry loads without it
-    import kapture.io.csv as kcsv
+    from rlocs_core.io.feature_configs import FeatureConfig
 
 GLOBAL_FEATURES_DIR = Path("reconstruction") / "global_features"
 CONFIG_FILE = "global_features.txt"
-ACCEPTED_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+ACCEPTED_DTYPES = ("float32", "float64")
 PARAMS = "global_descriptor.params"
 
 
@@ -124,29 +124,24 @@ def _index_root(root: Path, feature_type: str) -> RootIndex:
             f"Set {PARAMS}.feature_type to one of them or export the features there"
         )
     config = _read_config(config_path)
-    dtype = np.dtype(config.dtype)
-    if dtype not in ACCEPTED_DTYPES:
-        raise InputError(
-            f"{config_path}: dtype {dtype} is not accepted; precomputed global features must "
-            "be float32 or float64 (they are converted to float32)"
-        )
     names = kfeatures.image_ids_from_feature_dirpath(kapture.GlobalFeatures, feature_type,
                                                      str(root))
-    return RootIndex(root, feature_type, config_path, dtype, int(config.dsize), frozenset(names))
+    return RootIndex(root, feature_type, config_path, config.dtype, config.dsize,
+                     frozenset(names))
 
 
-def _read_config(config_path: Path) -> kcsv.GlobalFeaturesConfig:
-    import kapture.io.csv as kcsv
+def _read_config(config_path: Path) -> FeatureConfig:
+    """The config, read as data: kapture's own reader ``eval``s the dtype field, so a
+    shared features folder could run code in ``rlocs serve``."""
+    from rlocs_core.io.feature_configs import GLOBAL_FEATURES_FIELDS, read_feature_config
 
     try:
-        return kcsv.global_features_config_from_file(str(config_path))
-    # kapture evaluates the dtype text and asserts the column count: a bad file raises any of
-    # these, and the user needs the file's name more than kapture's traceback.
-    except (ValueError, NameError, SyntaxError, AssertionError, IndexError, TypeError) as error:
+        return read_feature_config(config_path, GLOBAL_FEATURES_FIELDS, ACCEPTED_DTYPES)
+    except (OSError, ValueError) as error:  # UnicodeDecodeError is a ValueError
         raise InputError(
-            f"{config_path}: not a kapture global features config ({type(error).__name__}: "
-            f"{error}); expected one line `name, dtype, dsize, metric_type`, e.g. "
-            "`delg, float32, 2048, L2`"
+            f"{config_path}: not an accepted kapture global features config ({error}); "
+            "expected one line `name, dtype, dsize, metric_type` with dtype float32 or "
+            "float64 (they are converted to float32), e.g. `delg, float32, 2048, L2`"
         ) from None
 
 

@@ -149,6 +149,17 @@ def test_an_unreadable_config_names_its_file(tmp_path):
     assert str(config) in message and "float16" in message
 
 
+def test_a_config_cannot_run_code(tmp_path):
+    """kapture's reader ``eval``s the dtype field; the plugin reads it as data."""
+    write_global_features(tmp_path / "a", "delg", random_vectors(NAMES, seed=0))
+    config = tmp_path / "a" / "reconstruction" / "global_features" / "delg" / "global_features.txt"
+    pwned = tmp_path / "PWNED"
+    config.write_text(f'delg, __import__("pathlib").Path("{pwned}").touch() or float32, 16, L2\n')
+    message = describe_error(plugin([tmp_path / "a"]), "top.png")
+    assert not pwned.exists()
+    assert str(config) in message and "float32 or float64" in message
+
+
 def test_the_dimension_must_be_the_expected_one(tmp_path):
     write_global_features(tmp_path / "a", "delg", random_vectors(NAMES, seed=0))
     message = describe_error(plugin([tmp_path / "a"], expected_dimension=2048), "top.png")

@@ -3,7 +3,8 @@
 ``rlocs/`` for what kapture has no slot for. See docs/data-formats.md.
 
 A map is data: reading one checks every file against the manifest and the others and never
-runs code (kapture's own config parser ``eval``s the type field; this one does not).
+runs code (kapture's own config parser ``eval``s the type field; rlocs_core.io.feature_configs
+does not).
 """
 
 from __future__ import annotations
@@ -23,6 +24,12 @@ from pydantic import ValidationError
 from rlocs_core.errors import InputError
 from rlocs_core.execution.outputs import MARKER, write_json, write_text
 from rlocs_core.features import Features
+from rlocs_core.io.feature_configs import (
+    DESCRIPTORS_FIELDS,
+    GLOBAL_FEATURES_FIELDS,
+    KEYPOINTS_FIELDS,
+    read_feature_config,
+)
 from rlocs_core.io.sessions import RECORDS_FILE, read_session, trajectories_to_kapture
 from rlocs_core.maps.manifest import MapManifest
 from rlocs_core.maps.map_features import (
@@ -302,18 +309,14 @@ def _file_sizes(root: Path) -> dict[str, int]:
     }
 
 
-def _feature_config(root: Path, relative: Path, columns: int,
+def _feature_config(root: Path, relative: Path, fields: Sequence[str],
                     dtypes: Sequence[str] = ("float32",)) -> tuple[np.dtype, int]:
     """The storage type and size in a kapture features config, read without kapture's
     ``eval`` of the type field (a map is data, and must not run code)."""
 
     def read(path: Path) -> tuple[np.dtype, int]:
-        with open(path) as file:
-            (line,) = kcsv.table_from_file(file)
-        if len(line) != columns or line[1] not in dtypes or int(line[2]) < 1:
-            raise ValueError(f"expected {columns} fields, one of {', '.join(dtypes)} and a "
-                             f"positive size: {line}")
-        return np.dtype(line[1]), int(line[2])
+        config = read_feature_config(path, fields, dtypes)
+        return config.dtype, config.dsize
 
     return _map_file(root, relative, read)
 
@@ -326,10 +329,11 @@ def _read_features(root: Path, manifest: MapManifest, images: list[MapImage]) ->
     """The features of every image, on disk; their counts are checked to agree by size."""
     keypoints_type = manifest.local_feature.plugin
     keypoints_config = RECONSTRUCTION / "keypoints" / keypoints_type / "keypoints.txt"
-    if _feature_config(root, keypoints_config, 3)[1] != 2:
+    if _feature_config(root, keypoints_config, KEYPOINTS_FIELDS)[1] != 2:
         raise _damaged(root, keypoints_config, "keypoints must have 2 coordinates")
     descriptors_config = RECONSTRUCTION / "descriptors" / keypoints_type / "descriptors.txt"
-    dtype, dimension = _feature_config(root, descriptors_config, 5, DESCRIPTOR_DTYPES)
+    dtype, dimension = _feature_config(root, descriptors_config, DESCRIPTORS_FIELDS,
+                                       DESCRIPTOR_DTYPES)
     if manifest.part_widths is not None and sum(manifest.part_widths) != dimension:
         raise _disagree(root, MANIFEST, descriptors_config, f"parts of widths "
                         f"{list(manifest.part_widths)} in descriptors of size {dimension}")
@@ -383,7 +387,8 @@ def _rows_in(root: Path, relative: Path, row_bytes: int) -> int:
 def _read_global_descriptors(root: Path, global_type: str, images: list[MapImage]
                              ) -> np.ndarray:
     _, dimension = _feature_config(
-        root, RECONSTRUCTION / "global_features" / global_type / "global_features.txt", 4)
+        root, RECONSTRUCTION / "global_features" / global_type / "global_features.txt",
+        GLOBAL_FEATURES_FIELDS)
     rows = [
         _map_file(root, _relative(root, kfeatures.get_global_features_fullpath(
             global_type, str(root), image.name)),
