@@ -7,6 +7,7 @@ them in rlocs' convention (world-to-camera, COLMAP pixels), readable by rlocs_co
 from __future__ import annotations
 
 import json
+import os
 import pickle
 from pathlib import Path
 
@@ -397,6 +398,29 @@ def test_revisited_oxford(tmp_path):
         assert pickle.load(file) == gnd
     assert all((out / "jpg" / f"{n}.jpg").is_file() for n in database + gnd["qimlist"])
     assert _metadata(out)["kind"] == "retrieval"
+
+
+class _TouchOnLoad:
+    """A pickle that runs ``touch PATH`` when unpickled in full."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.path}",))
+
+
+def test_revisited_ground_truth_cannot_run_code(tmp_path, capsys):
+    src = tmp_path / "roxford5k"
+    _image(src / "jpg" / "all_souls_000000.jpg", 40, 30)
+    pwned = tmp_path / "PWNED"
+    (src / "gnd_roxford5k.pkl").write_bytes(pickle.dumps({
+        "imlist": ["all_souls_000000"], "qimlist": [_TouchOnLoad(pwned)], "gnd": []}))
+    out = tmp_path / "out"
+    assert main(["import", "roxford5k", str(src), str(out), "--quiet"]) == 2
+    assert not pwned.exists() and not out.exists()
+    error = capsys.readouterr().err
+    assert str(src / "gnd_roxford5k.pkl") in error and "system is not allowed" in error
 
 
 # --- errors -----------------------------------------------------------------------------

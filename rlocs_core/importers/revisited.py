@@ -16,7 +16,6 @@ OUT/rlocs_dataset.json        counts and file names
 
 from __future__ import annotations
 
-import pickle
 import shutil
 from pathlib import Path
 from typing import Any
@@ -26,19 +25,17 @@ from rlocs_core.errors import InputError
 from rlocs_core.execution.outputs import atomic_directory, write_json, write_text
 from rlocs_core.importers.layout import METADATA, transfer_files
 from rlocs_core.importers.sources import require_dir, require_file
+from rlocs_core.retrieval.revisited import unpickle_ground_truth
 
 EXTENSION = ".jpg"
 PROTOCOL_KEYS = ("easy", "hard", "junk")
 
 
 def read_ground_truth(path: Path) -> dict[str, Any]:
-    """The gnd pickle, checked against the revisitop structure."""
-    try:
-        with path.open("rb") as file:
-            gnd = pickle.load(file)  # the format's own serialisation; a user-supplied file
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError) as error:
-        raise InputError(f"{path} cannot be read as a revisitop ground-truth pickle "
-                         f"({type(error).__name__}: {error})") from None
+    """The gnd pickle, checked against the revisitop structure. It is unpickled by the
+    retrieval evaluation's restricted unpickler: a pickle can run any code it names, and
+    ``rlocs import`` reads files downloaded from elsewhere."""
+    gnd = unpickle_ground_truth(path)
     if not isinstance(gnd, dict) or not {"imlist", "qimlist", "gnd"} <= set(gnd):
         raise InputError(f"{path} is not a revisitop ground truth: expected a dict with "
                          "imlist, qimlist and gnd")
@@ -46,7 +43,8 @@ def read_ground_truth(path: Path) -> dict[str, Any]:
         raise InputError(f"{path}: gnd has {len(gnd['gnd'])} entries for "
                          f"{len(gnd['qimlist'])} queries")
     for number, entry in enumerate(gnd["gnd"]):
-        missing = [k for k in ("bbx", *PROTOCOL_KEYS) if k not in entry]
+        missing = [k for k in ("bbx", *PROTOCOL_KEYS) if not isinstance(entry, dict)
+                   or k not in entry]
         if missing or len(entry["bbx"]) != 4:
             raise InputError(f"{path}: query {number} ({gnd['qimlist'][number]}) lacks "
                              f"{', '.join(missing) or 'a 4-value bbx'}")

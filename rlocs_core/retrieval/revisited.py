@@ -164,19 +164,25 @@ class _GroundTruthUnpickler(pickle.Unpickler):
         raise pickle.UnpicklingError(f"{module}.{name} is not allowed in a ground-truth file")
 
 
-def read_ground_truth(path: Path) -> RevisitedGroundTruth:
-    """Read a revisitop ground-truth pickle (``gnd_roxford5k.pkl``, ``gnd_rparis6k.pkl``)."""
+def unpickle_ground_truth(path: Path) -> Any:
+    """The object a revisitop ground-truth pickle holds, unpickled by
+    :class:`_GroundTruthUnpickler` (so never code); any failure is an ``InputError`` naming
+    the file."""
     path = Path(path)
     try:
         with path.open("rb") as stream:
-            raw = _GroundTruthUnpickler(stream, encoding="latin1").load()
+            return _GroundTruthUnpickler(stream, encoding="latin1").load()
     except FileNotFoundError:
         raise InputError(f"ground truth {path} does not exist; give a revisitop gnd_*.pkl "
                          "file (e.g. gnd_roxford5k.pkl)") from None
     except Exception as error:
         raise InputError(f"ground truth {path} cannot be read as a revisitop gnd pickle "
                          f"({type(error).__name__}: {error})") from None
-    return _checked_ground_truth(raw, path)
+
+
+def read_ground_truth(path: Path) -> RevisitedGroundTruth:
+    """Read a revisitop ground-truth pickle (``gnd_roxford5k.pkl``, ``gnd_rparis6k.pkl``)."""
+    return _checked_ground_truth(unpickle_ground_truth(path), Path(path))
 
 
 def _checked_ground_truth(raw: Any, path: Path) -> RevisitedGroundTruth:
