@@ -119,17 +119,8 @@ def write_results(path: Path, payload: dict[str, Any]) -> None:
 
 
 def run_json(run: RecipeRun) -> dict[str, Any]:
-    evaluation = run.evaluation.to_json()
-    evaluation["per_query"] = [
-        {**q, "position_error_m": _finite(q["position_error_m"]),
-         "rotation_error_deg": _finite(q["rotation_error_deg"])}
-        for q in evaluation["per_query"]
-    ]
+    evaluation = run.evaluation.to_json()  # null errors for queries without a pose
     return {"recipe": run.recipe, "query_set": run.query_set.label, **evaluation,
             "seconds_per_query": run.seconds_per_query,
             "seconds_per_stage": run.seconds_per_stage,
             "map_load_seconds": run.map_load_seconds}
-
-
-def _finite(value: float) -> float | None:
-    return value if np.isfinite(value) else None

@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from rlocs_core.errors import DamagedCacheWarning, OutputError
-from rlocs_core.execution.outputs import MARKER, atomic_directory, check_output_directory
+from rlocs_core.execution.outputs import (
+    MARKER,
+    atomic_directory,
+    check_output_directory,
+    write_json,
+)
 from rlocs_core.features import Features
 from rlocs_core.interfaces import LocalFeature
 from rlocs_core.mapping import cache as cache_module
@@ -153,3 +158,12 @@ def test_outputs_replace_only_new_empty_or_marked_directories(tmp_path, monkeypa
             pass
     assert (tmp_path / "user" / "notes.txt").read_text() == "precious"
     assert not list(tmp_path.glob(".*.tmp-*"))
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), -float("inf")])
+def test_json_outputs_refuse_values_json_has_not(tmp_path, value):
+    """Python would write NaN / Infinity, which strict JSON parsers reject (DESIGN.md)."""
+    path = tmp_path / "out.json"
+    with pytest.raises(ValueError, match=f"{path}: Out of range float"):
+        write_json(path, {"errors": [1.0, value]})
+    assert not path.exists() and list(tmp_path.iterdir()) == []

@@ -31,6 +31,11 @@ def test_recall_medians_and_failures():
     failed = result.per_query[3]
     assert failed.name == "q3.jpg" and not failed.localized
     assert "q3.jpg,0,inf,inf" in result.to_csv()
+    # JSON has no infinity: evaluation.json says null.
+    assert result.to_json()["per_query"][3] == {"name": "q3.jpg", "localized": False,
+                                                "position_error_m": None,
+                                                "rotation_error_deg": None}
+    assert result.to_json()["per_query"][0]["position_error_m"] == pytest.approx(0.1)
 
 
 def test_estimates_without_ground_truth_are_refused():

@@ -71,6 +71,42 @@ def test_run_localizes_day_queries_and_records_provenance(small_scene, tmp_path)
         assert cache.load(image.path) is not None
 
 
+def _strict_json(text: str):
+    """``json.loads`` that rejects NaN, Infinity and -Infinity, as RFC 8259 parsers do."""
+    def refuse(constant: str):
+        raise ValueError(f"{constant} is not JSON")
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_every_json_a_run_writes_is_strict(small_scene, tmp_path):
+    """DESIGN.md: JSON outputs are strict JSON. A query without a pose has infinite errors,
+    written as null; a blank query image gets no pose."""
+    import shutil
+
+    from PIL import Image
+
+    query = tmp_path / "query_day"
+    shutil.copytree(small_scene / "query_day", query)
+    blank = sorted((query / "sensors" / "records_data").glob("*.png"))[0]
+    size = Image.open(blank).size
+    Image.new("RGB", size, (128, 128, 128)).save(blank)
+    out = tmp_path / "out"
+    assert main(["--quiet", "run", str(DEFAULT_RECIPE), "--mapping", str(small_scene / "mapping"),
+                 "--query", str(query), "--ground-truth",
+                 str(small_scene / "ground_truth" / "query_day" / "trajectories.txt"),
+                 "--out", str(out), "--no-cache"]) == 0
+    written = sorted(out.rglob("*.json")) + sorted(out.rglob("*.jsonl"))
+    assert len(written) >= 4  # evaluation, queries, localization, the map's manifest
+    for path in written:
+        lines = path.read_text().splitlines() if path.suffix == ".jsonl" else [path.read_text()]
+        for line in lines:
+            _strict_json(line)
+    failed = [q for q in _strict_json((out / "evaluation.json").read_text())["per_query"]
+              if not q["localized"]]
+    assert [q["name"] for q in failed] == [blank.name]
+    assert failed[0]["position_error_m"] is None and failed[0]["rotation_error_deg"] is None
+
+
 def test_localize_and_evaluate_commands_on_night_queries(small_scene, small_map, tmp_path,
                                                          capsys):
     out = tmp_path / "night"

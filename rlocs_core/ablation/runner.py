@@ -23,7 +23,7 @@ from rlocs_core.ablation.evaluator import FAILED, Outcome
 from rlocs_core.ablation.plan import Cell, Plan
 from rlocs_core.ablation.workspace import Workspace
 from rlocs_core.errors import RlocsError
-from rlocs_core.execution.outputs import write_json
+from rlocs_core.execution.outputs import strict_json, write_json
 from rlocs_core.registry.digests import json_digest
 
 CELLS = "cells"
@@ -135,5 +135,5 @@ def _read_cell(out: Path, cell: Cell) -> CellRecord | None:
 def journal(out: Path, event: str, **fields: Any) -> None:
     """Append one event to OUT/journal.jsonl (flushed, so a kill keeps it)."""
     with open(out / JOURNAL, "a") as file:
-        file.write(json.dumps({"time": time.time(), "event": event, **fields}) + "\n")
+        file.write(strict_json({"time": time.time(), "event": event, **fields}) + "\n")
         file.flush()

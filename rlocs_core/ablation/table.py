@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -18,6 +17,7 @@ from rlocs_core.ablation.evaluator import OK
 from rlocs_core.ablation.plan import Plan
 from rlocs_core.ablation.runner import CellRecord
 from rlocs_core.ablation.spec import ColumnSpec
+from rlocs_core.execution.outputs import strict_json
 from rlocs_core.registry.digests import json_digest
 
 FORMATS = {"recall": ".1f", "map": ".1f", "miou": ".1f", "ms": ".1f",
@@ -210,7 +210,7 @@ def render_csv(table: Table) -> str:
     for row_id, label, entries in table.rows:
         digests = table.row_recipes[row_id]
         digest = digests[0] if digests else ""
-        recipe = (json.dumps(table.recipes[digest], sort_keys=True, separators=(",", ":"))
+        recipe = (strict_json(table.recipes[digest], sort_keys=True, separators=(",", ":"))
                   if digest else "")
         for column, entry in zip(table.columns, entries, strict=True):
             record = table.records[f"{row_id}--{column.id}"]
@@ -267,7 +267,7 @@ def render_latex(table: Table) -> str:
     for row_id, digests in table.row_recipes.items():
         for digest in digests:
             lines.append(f"% recipe {row_id} sha256 {digest}: "
-                         + json.dumps(table.recipes[digest], sort_keys=True))
+                         + strict_json(table.recipes[digest], sort_keys=True))
     return "\n".join(lines) + "\n"
 
 

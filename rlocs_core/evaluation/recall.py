@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,10 +17,18 @@ from rlocs_core.io.sessions import RecordKey
 
 @dataclass(frozen=True)
 class QueryError:
+    """One query's errors; infinite when it has no pose (so it fails every threshold)."""
+
     name: str
     localized: bool
     position_error_m: float
     rotation_error_deg: float
+
+    def to_json(self) -> dict[str, Any]:
+        """The errors as JSON: ``null`` where infinite, since JSON has no infinity."""
+        return {"name": self.name, "localized": self.localized,
+                "position_error_m": _finite_or_none(self.position_error_m),
+                "rotation_error_deg": _finite_or_none(self.rotation_error_deg)}
 
 
 @dataclass(frozen=True)
@@ -49,7 +58,7 @@ class Evaluation:
             "num_localized": self.num_localized,
             "median_position_error_m": self.median_position_error_m,
             "median_rotation_error_deg": self.median_rotation_error_deg,
-            "per_query": [q.__dict__ for q in self.per_query],
+            "per_query": [q.to_json() for q in self.per_query],
         }
 
     def to_csv(self) -> str:
@@ -60,6 +69,10 @@ class Evaluation:
             writer.writerow([q.name, int(q.localized), f"{q.position_error_m:.6f}",
                              f"{q.rotation_error_deg:.6f}"])
         return buffer.getvalue()
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
 
 
 def evaluate(

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from rlocs_core.errors import DamagedCacheWarning, OutputError
-from rlocs_core.execution.outputs import write_text
+from rlocs_core.execution.outputs import strict_json, write_text
 from rlocs_core.registry.digests import json_digest
 
 
@@ -75,7 +75,7 @@ class Journal:
     def append(self, key: str, payload: Any) -> None:
         """Add one finished unit of work."""
         body = {"run": self.run_digest, "key": key, "payload": payload}
-        line = json.dumps({**body, "checksum": json_digest(body)}) + "\n"
+        line = strict_json({**body, "checksum": json_digest(body)}) + "\n"
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             descriptor = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
@@ -97,4 +97,4 @@ class Journal:
             self.remove()
             return
         write_text(self.path, "".join(
-            json.dumps({**entry, "checksum": json_digest(entry)}) + "\n" for entry in entries))
+            strict_json({**entry, "checksum": json_digest(entry)}) + "\n" for entry in entries))

@@ -76,9 +76,21 @@ def atomic_directory(final: Path, inputs: Iterable[Path] = ()) -> Iterator[Path]
     shutil.rmtree(previous, ignore_errors=True)
 
 
+def strict_json(data: Any, **options: Any) -> str:
+    """``json.dumps(data, **options)`` that refuses NaN and infinity: JSON (RFC 8259) has
+    neither, and Python's ``NaN`` / ``Infinity`` make a file that strict parsers reject.
+    Every JSON rlocs writes goes through here; a value that can be infinite is written as
+    ``None`` by its ``to_json``."""
+    return json.dumps(data, allow_nan=False, **options)
+
+
 def write_json(path: Path, data: Any) -> None:
-    """Write JSON through a temporary file, so a reader never sees half of it."""
-    write_text(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
+    """Write strict JSON through a temporary file, so a reader never sees half of it."""
+    try:
+        text = strict_json(data, indent=2, sort_keys=False)
+    except ValueError as error:  # a NaN or infinity: a bug of the writer, name its file
+        raise ValueError(f"{path}: {error}; write None where a value is not finite") from None
+    write_text(path, text + "\n")
 
 
 def write_text(path: Path, text: str) -> None:

@@ -269,7 +269,9 @@ def _write_summary(out: Path, run: TrainingRun, seconds: float) -> None:
     write_json(out / SUMMARY, {
         "config": run.config.model_dump(mode="json"), "data": run.data,
         "iterations_done": run.iteration, "device": str(run.device), "versions": versions(),
-        "seconds_this_session": round(seconds, 3), "losses": run.losses})
+        "seconds_this_session": round(seconds, 3),
+        # A diverged step's loss is NaN or infinite: null in strict JSON.
+        "losses": [loss if math.isfinite(loss) else None for loss in run.losses]})
 
 
 def train_segmenter(data: Sequence[Path], out: Path, config: TrainingConfig,

@@ -5,12 +5,11 @@ See :mod:`rlocs_core.synthetic` for the layout written.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from rlocs_core.execution.outputs import atomic_directory
+from rlocs_core.execution.outputs import atomic_directory, strict_json
 from rlocs_core.synthetic.appearance import day_query_image, night_image
 from rlocs_core.synthetic.camera import PinholeCamera
 from rlocs_core.synthetic.config import SyntheticSceneConfig
@@ -56,7 +55,7 @@ def _write_contents(root: Path, config: SyntheticSceneConfig) -> None:
     day.close()
     night.close()
     manifest = {"description": DESCRIPTION, "config": config.model_dump(mode="json")}
-    (root / "scene.json").write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    (root / "scene.json").write_text(strict_json(manifest, indent=2, sort_keys=True) + "\n")
 
 
 def generate_scene(out_dir: Path | str, config: SyntheticSceneConfig | None = None) -> Path:
