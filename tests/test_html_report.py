@@ -108,3 +108,38 @@ def test_a_run_layout_finds_its_map_through_the_staging_name(runs, small_map, tm
     (entry,) = discover(run)
     assert entry.map_dir == run / "map"
     assert entry.ground_truth is not None and entry.label == "run · default"
+
+
+HOSTILE = "<script>alert(1)</script>"
+
+
+def _hostile_inliers(records: list, summary: dict) -> None:
+    records[0]["candidates"][0]["num_inliers"] = HOSTILE
+
+
+def _hostile_failure_and_rank(records: list, summary: dict) -> None:
+    records[0].update(localized=False, failure=f"<b>{HOSTILE}</b>")
+    records[0]["candidates"][0].update(verified=True, rank=f'<img src=x alt="{HOSTILE}">')
+
+
+def _hostile_seconds(records: list, summary: dict) -> None:
+    summary["seconds_per_query"] = HOSTILE
+
+
+@pytest.mark.parametrize("spoil", [_hostile_inliers, _hostile_failure_and_rank,
+                                   _hostile_seconds])
+def test_every_field_from_the_run_files_is_escaped(runs, tmp_path, spoil):
+    """A run's files are data: markup in any field of queries.json or localization.json
+    comes out as text, never as HTML."""
+    run = tmp_path / "run"
+    shutil.copytree(runs / "query_day", run)
+    files = [run / "localization" / name for name in ("queries.json", "localization.json")]
+    records, summary = (json.loads(path.read_text()) for path in files)
+    spoil(records, summary)
+    for path, data in zip(files, (records, summary), strict=True):
+        write_json(path, data)
+    html = tmp_path / "report.html"
+    assert main(["report", str(run), "--out", str(html), "--queries", "0", "--quiet"]) == 0
+    text = html.read_text()
+    assert not re.search(r"<script|<img src=x|<b>", text)
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in text

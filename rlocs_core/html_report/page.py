@@ -28,8 +28,24 @@ figcaption, .note { font-size: 0.85em; color: #555; }
 """
 
 
+def _text(value: Any) -> str:
+    """A value read from a run's files, as HTML text: those files are data, and any of their
+    fields may hold markup (a queries.json name or count of ``<script>...``)."""
+    return escape(str(value))
+
+
+def _number(value: Any, spec: str) -> str:
+    """A number formatted by ``spec``; ``None`` as a dash; anything else as escaped text."""
+    if value is None:
+        return "–"
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return format(value, spec)
+    return _text(value)
+
+
 def figure_html(kind: str, image: bytes, alt: str, caption: str) -> str:
-    """A figure with its image inlined; ``image`` is PNG or JPEG bytes."""
+    """A figure with its image inlined; ``image`` is PNG or JPEG bytes, ``caption`` HTML
+    (escape what it quotes from files), ``alt`` plain text."""
     mime = "image/jpeg" if image.startswith(b"\xff\xd8") else "image/png"
     data = base64.b64encode(image).decode("ascii")
     return (f'<figure class="plot" data-plot="{escape(kind)}"><img alt="{escape(alt)}" '
@@ -49,11 +65,11 @@ def summary_table(runs: list[RunAnalysis]) -> str:
         median = (f"{evaluation.median_position_error_m:.3f} m, "
                   f"{evaluation.median_rotation_error_deg:.2f}°"
                   if evaluation and evaluation.median_position_error_m is not None else "–")
-        seconds = run.entry.summary.get("seconds_per_query")
+        seconds = _number(run.entry.summary.get("seconds_per_query"), ".3f")
         rows.append(
-            f"<tr><td>{escape(run.entry.label)}</td><td>{len(records)}</td>"
+            f"<tr><td>{_text(run.entry.label)}</td><td>{len(records)}</td>"
             f"<td>{sum(bool(r.get('localized')) for r in records)}</td>{recall}"
-            f"<td>{median}</td><td>{'–' if seconds is None else f'{seconds:.3f}'}</td></tr>")
+            f"<td>{median}</td><td>{seconds}</td></tr>")
     return (f'<table id="summary"><tr><th>run</th><th>queries</th><th>localized</th>{head}'
             f"<th>median error</th><th>s / query</th></tr>{''.join(rows)}</table>")
 
@@ -63,15 +79,17 @@ def hits_table(label: str, rows: list[dict[str, Any]]) -> str:
     for row in rows[:MAX_TABLE_QUERIES]:
         chips = "".join(
             f'<span class="chip{" verified" if c["verified"] else ""}'
-            f'{" sees" if c["sees"] else ""}">{escape(c["name"])} · {c["inliers"]}</span>'
+            f'{" sees" if c["sees"] else ""}">{_text(c["name"])} · '
+            f'{_number(c["inliers"], "d")}</span>'
             for c in row["candidates"])
         status = "localized" if row["localized"] else f"failed ({row['failure']})"
-        first = "–" if row["first_verified_rank"] is None else row["first_verified_rank"] + 1
-        body.append(f"<tr><td>{escape(row['name'])}</td><td>{escape(status)}</td>"
+        rank = row["first_verified_rank"]  # 0-based in queries.json, shown from 1
+        first = _number(rank + 1 if isinstance(rank, int) else rank, "d")
+        body.append(f"<tr><td>{_text(row['name'])}</td><td>{_text(status)}</td>"
                     f"<td>{first}</td><td>{chips}</td></tr>")
     more = (f'<p class="note">{len(rows) - MAX_TABLE_QUERIES} more queries not shown.</p>'
             if len(rows) > MAX_TABLE_QUERIES else "")
-    return (f"<h3>{escape(label)}</h3><table class=\"hits\"><tr><th>query</th><th>result</th>"
+    return (f"<h3>{_text(label)}</h3><table class=\"hits\"><tr><th>query</th><th>result</th>"
             f"<th>first verified rank</th><th>retrieved (inliers)</th></tr>{''.join(body)}"
             f"</table>{more}")
 
@@ -105,7 +123,7 @@ def render_page(run_dir: Path, runs: list[RunAnalysis], num_queries: int) -> str
 
 
 def _notes(runs: list[RunAnalysis]) -> str:
-    items = "".join(f"<li>{escape(r.entry.label)}: {escape(n)}</li>" for r in runs for n in r.notes)
+    items = "".join(f"<li>{_text(r.entry.label)}: {_text(n)}</li>" for r in runs for n in r.notes)
     return f'<ul class="note">{items}</ul>' if items else ""
 
 
@@ -142,7 +160,7 @@ def _query_section(runs: list[RunAnalysis], count: int) -> list[str]:
         for record in shown_queries(run, count):
             out.append(figure_html("query-panel", figures.query_panel(run, record),
                                    f"query {record['name']} and its candidates",
-                                   f"{escape(run.entry.label)}: {escape(record['name'])}"))
+                                   f"{_text(run.entry.label)}: {_text(record['name'])}"))
     return out
 
 
@@ -152,7 +170,7 @@ def _map_section(runs: list[RunAnalysis]) -> list[str]:
     for run in with_map:
         out.append(figure_html(
             "map-3d", figures.map_view_3d(run), "3D view of the map",
-            f"{escape(run.entry.label)}: map points (their colours), mapping cameras, "
+            f"{_text(run.entry.label)}: map points (their colours), mapping cameras, "
             "estimated query centres (blue), true ones (black), joined in red."))
     if not with_map:
         out.append('<p class="note">No run has its map any more.</p>')
