@@ -7,6 +7,7 @@ Work is given either as a plain function, which always runs in this process, or 
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor, as_completed
 from typing import TYPE_CHECKING, Literal
@@ -70,15 +71,37 @@ class Executor:
 
             yield from ray_map(work, items, self.workers, self.address)
             return
-        function = work.local() if isinstance(work, Task) else work
         # Plain functions stay in this process under Ray too: at most one thread per core.
         threads = self.workers if self.backend == "threads" else min(self.workers,
                                                                      os.cpu_count() or 1)
         if self.backend == "serial" or threads == 1 or len(items) <= 1:
+            function = work.local() if isinstance(work, Task) else work
             for index, item in enumerate(items):
                 yield index, function(item)
             return
-        yield from _threaded(function, items, threads)
+        yield from _threaded(_per_thread(work), items, threads)
+
+
+def _per_thread(work: Work) -> Callable[[Item], Result]:
+    """The function of one item for a pool thread. A ``Task`` gets one instance per thread:
+    the first thread runs ``work`` itself, every other its ``replica()``, built (and
+    prepared) in that thread on its first item, so no two threads share a plugin. A plain
+    function is shared as it is: what it closes over is its caller's affair."""
+    if not isinstance(work, Task):
+        return work
+    own = threading.local()
+    lock = threading.Lock()
+    unclaimed = [work]
+
+    def run(item: Item) -> Result:
+        function = getattr(own, "function", None)
+        if function is None:
+            with lock:
+                task = unclaimed.pop() if unclaimed else None
+            function = own.function = (task or work.replica()).local()
+        return function(item)
+
+    return run
 
 
 def _threaded(function: Callable[[Item], Result], items: list[Item], threads: int

@@ -3,6 +3,7 @@ of the plugins it holds (the Ray backend pickles tasks; docs/scale-out.md)."""
 
 from __future__ import annotations
 
+import threading
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -12,6 +13,7 @@ from pydantic import BaseModel
 
 from rlocs_core.interfaces import Plugin
 
+P = TypeVar("P", bound=Plugin)
 Item = TypeVar("Item")
 Result = TypeVar("Result")
 
@@ -29,6 +31,34 @@ class PluginBlueprint:
 
     def build(self) -> Plugin:
         return self.cls(self.params)
+
+
+class PerThread(Generic[P]):
+    """A plugin that a plain function run by the threads backend uses: the thread that made
+    this holder gets ``plugin`` itself, every other thread an instance of its own, built from
+    the blueprint on first use and then given to ``setup`` (e.g. to load fitted state).
+
+    A ``Task``'s plugins need none of this (``Task.replica``); a plain function closes over
+    its plugins, so it asks this holder for the current thread's instance instead.
+    """
+
+    def __init__(self, plugin: P, setup: Callable[[P], None] | None = None) -> None:
+        self._plugin = plugin
+        self._setup = setup
+        self._owner = threading.get_ident()
+        self._own = threading.local()
+
+    def get(self) -> P:
+        """The current thread's instance."""
+        if threading.get_ident() == self._owner:
+            return self._plugin
+        plugin = getattr(self._own, "plugin", None)
+        if plugin is None:
+            plugin = PluginBlueprint.of(self._plugin).build()
+            if self._setup is not None:
+                self._setup(plugin)
+            self._own.plugin = plugin
+        return plugin
 
 
 class Task(ABC, Generic[Item, Result]):
@@ -51,6 +81,18 @@ class Task(ABC, Generic[Item, Result]):
         """The function of one item in this process (prepared once)."""
         self.prepare()
         return self.run
+
+    def replica(self) -> Task[Item, Result]:
+        """This task for another thread of this process: its plugins built again from their
+        blueprints, as a Ray worker builds them, its other public attributes shared, and what
+        ``prepare`` builds left to the replica's own ``prepare``.
+
+        Plugins need not be thread-safe (an OpenCV object may keep scratch buffers, a plugin
+        may cache per-call state), so the threads backend gives each thread a replica.
+        """
+        twin = object.__new__(type(self))
+        twin.__setstate__(self.__getstate__())
+        return twin
 
     def __getstate__(self) -> dict[str, Any]:
         return {key: PluginBlueprint.of(value) if isinstance(value, Plugin) else value

@@ -3,6 +3,7 @@ coarse pose (pooled, or FM-PnP + DBSCAN + re-rank) → optional refinement."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 from collections.abc import Callable
@@ -12,6 +13,7 @@ import numpy as np
 
 from rlocs_core.config.recipe import Recipe
 from rlocs_core.errors import InputError
+from rlocs_core.execution.tasks import PluginBlueprint
 from rlocs_core.geometry import Camera
 from rlocs_core.interfaces import LocalFeature
 from rlocs_core.io.images import check_image_size, read_image
@@ -65,6 +67,13 @@ def _check_filter(scene_map: SceneMap, components: Components, where: str,
                          "labels, but the recipe has no `segmenter:` to label the query")
 
 
+def _rebuilt(plugins: T) -> T:
+    """A plugin (or a list of them) built again from its blueprint; None stays None."""
+    if isinstance(plugins, list):
+        return [PluginBlueprint.of(plugin).build() for plugin in plugins]
+    return None if plugins is None else PluginBlueprint.of(plugins).build()
+
+
 class Localizer:
     """Localizes query images against one map with one recipe's components.
 
@@ -80,6 +89,7 @@ class Localizer:
                 or retriever.settings != recipe.retrieval):
             raise ValueError("the retriever searches another map or with other settings")
         self.map = scene_map
+        self.recipe, self.registry = recipe, registry
         self.settings = recipe.localization
         self.components = components or Components.from_recipe(recipe, registry)
         check_map_compatible(scene_map, self.components)
@@ -95,6 +105,16 @@ class Localizer:
                                      self.candidate_matcher, self.refiner, registry)
         self.confidence = ConfidenceModel.load(self.settings.confidence_model)
         self.learned = self._learned_localizer(recipe, registry)
+
+    def replica(self) -> Localizer:
+        """A localizer for another thread: the same map and retriever (read only, and the
+        retriever's index is shared), every plugin built again from its blueprint, so its
+        ``escalation`` and ``learned`` localizer hold plugins of their own too (they are
+        built from the new components and the recipe)."""
+        components = dataclasses.replace(self.components, **{
+            field.name: _rebuilt(getattr(self.components, field.name))
+            for field in dataclasses.fields(self.components) if field.name != "identities"})
+        return Localizer(self.map, self.recipe, self.registry, self.retriever, components)
 
     def _learned_localizer(self, recipe: Recipe, registry: Registry | None) -> Localizer | None:
         """The localizer of the learned step, on the map's learned part; None where the step

@@ -138,6 +138,14 @@ class QueryLocalization(Task[SessionImage, QueryResult]):
     def run(self, image: SessionImage) -> QueryResult:
         return self._localizer.localize_file(image)
 
+    def replica(self) -> QueryLocalization:
+        """For another thread: a localizer of its own plugins (``Localizer.replica``) on the
+        same loaded map, rather than the map loaded again."""
+        localizer = getattr(self, "_localizer", None)
+        if localizer is None:
+            return QueryLocalization(self.recipe, self.map_dir, self.registry)
+        return QueryLocalization(self.recipe, self.map_dir, self.registry, localizer.replica())
+
 
 def localize_session(
     recipe: Recipe, map_dir: Path, query_dir: Path, out_dir: Path,

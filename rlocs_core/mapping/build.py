@@ -20,7 +20,7 @@ from rlocs_core.config.recipe import Recipe, snapshot_to_yaml
 from rlocs_core.errors import InputError
 from rlocs_core.execution.executor import Executor
 from rlocs_core.execution.outputs import atomic_directory, check_output_directory
-from rlocs_core.execution.tasks import Task
+from rlocs_core.execution.tasks import PerThread, Task
 from rlocs_core.features import Features, Matches
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.interfaces import GlobalDescriptor, Matcher, Segmenter
@@ -185,8 +185,10 @@ def _global_descriptors(
                                    [image.name for image in session.images], descriptor.name)
     if descriptor.requires_fit:
         descriptor.fit(_images_of(session))
+    state = descriptor.state()
+    descriptors = PerThread(descriptor, lambda other: other.load_state(state))
     return np.stack(list(executor.map(
-        lambda image: descriptor.describe_named(image.name, read_session_image(image)),
+        lambda image: descriptors.get().describe_named(image.name, read_session_image(image)),
         session.images, "global descriptors",
     ))).astype(np.float32)
 
@@ -301,10 +303,11 @@ def _observation_labels(
     point_ids: dict[str, np.ndarray], executor: Executor,
 ) -> np.ndarray:
     """The label under every triangulated keypoint, in ``Tracks`` order (image-major)."""
+    segmenters = PerThread(segmenter)
 
     def labels_of(image: SessionImage) -> np.ndarray:
         pixels = read_session_image(image)
-        label_map = np.asarray(segmenter.segment_named(image.name, pixels))
+        label_map = np.asarray(segmenters.get().segment_named(image.name, pixels))
         if label_map.shape != pixels.shape[:2]:
             raise InputError(
                 f"segmenter {segmenter.name}: the labels of {image.name} are "
