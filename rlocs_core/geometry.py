@@ -25,6 +25,11 @@ CAMERA_MODEL_NUM_PARAMS = {
     "OPENCV": 8,
 }
 
+# Two cameras closer than this (metres) share a centre (InLoc's cutouts of one scan): their
+# essential matrix is zero, or noise, so the epipolar check would pass any match, and no
+# point can be triangulated from them. 1 mm sees 1.5° of parallax only within 4 cm.
+MIN_BASELINE_M = 1e-3
+
 
 @dataclass(frozen=True)
 class Camera:

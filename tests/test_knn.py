@@ -56,6 +56,19 @@ def test_knn_second_nearest_is_another_point_with_several_descriptors_per_point(
     assert len(knn_match(query, descriptors, np.array([7, 8, 3]), 0.8)) == 0
 
 
+def test_knn_ratio_test_holds_for_a_track_longer_than_the_neighbours_searched():
+    """'all' mode with a track of 12 descriptors: the 8 nearest are all point 7, yet point 3
+    is nearly as near, so the match is ambiguous (it was kept, untested, issue 19.6)."""
+    rng = np.random.default_rng(0)
+    track = unit(*(E[0] + rng.normal(0, 0.001, (12, 4))))
+    descriptors = np.vstack([track, unit([0.9, 0.45, 0.0, 0.0])])
+    point_of = np.array([7] * 12 + [3])
+    query = unit([1.0, 0.22, 0.0, 0.0])
+    assert len(knn_match(query, descriptors, point_of, 0.8)) == 0
+    clear = unit([1.0, 0.01, 0.0, 0.0])
+    assert pairs(knn_match(clear, descriptors, point_of, 0.8)) == {(0, 7)}
+
+
 def test_knn_a_single_point_has_no_competitor():
     descriptors = unit([1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0])
     queries = unit([0.0, 0.0, 1.0, 0.0], [1.0, 1.0, 0.0, 0.0])
@@ -84,7 +97,7 @@ def reference_knn(queries, descriptors, point_of, ratio):
     return found
 
 
-@pytest.mark.parametrize("per_point", [1, 3])
+@pytest.mark.parametrize("per_point", [1, 3, 12])
 def test_knn_agrees_with_brute_force(per_point):
     rng = np.random.default_rng(per_point)
     centres = rng.normal(size=(60, 16))
@@ -167,7 +180,7 @@ def reference_guided(keypoints, queries, projections, descriptors, point_of, rad
     return found
 
 
-@pytest.mark.parametrize("per_point", [1, 3])
+@pytest.mark.parametrize("per_point", [1, 3, 12])
 def test_guided_agrees_with_brute_force(per_point):
     rng = np.random.default_rng(10 + per_point)
     num_points = 300

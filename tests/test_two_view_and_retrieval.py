@@ -59,3 +59,31 @@ def test_pose_proximity_pairs_skip_cameras_facing_away():
     pairs = pose_proximity_pairs(poses, 1)
     assert (0, 1) in pairs and (1, 3) in pairs
     assert all(2 not in pair for pair in pairs)
+
+
+def test_cameras_sharing_a_centre_verify_no_match():
+    """InLoc cutouts of one scan: same centre, other rotation. E = 0, so every Sampson
+    distance is 0 and random matches used to pass; such a pair verifies nothing."""
+    rng = np.random.default_rng(2)
+    first = Pose.from_quaternion(np.array([1.0, 0, 0, 0]), np.zeros(3))
+    turned = Pose.from_quaternion(np.array([0.924, 0, 0.383, 0]), np.zeros(3))
+    keypoints1, keypoints2 = (rng.uniform([0, 0], [640, 480], (100, 2)) for _ in range(2))
+    matches = Matches(np.stack([np.arange(100)] * 2, axis=1), np.ones(100, np.float32))
+    kept = epipolar_inliers(keypoints1, CAMERA, first, keypoints2, CAMERA, turned, matches, 4.0)
+    assert len(kept) == 0 and kept.indices.shape == (0, 2)
+    # 2 cm apart the check applies again, and random matches mostly fail it.
+    moved = Pose(turned.rotation, -turned.rotation @ np.array([0.02, 0.0, 0.0]))
+    kept = epipolar_inliers(keypoints1, CAMERA, first, keypoints2, CAMERA, moved, matches, 4.0)
+    assert len(kept) < 20
+
+
+def test_pose_proximity_pairs_skip_cameras_sharing_a_centre():
+    facing = Pose.from_quaternion(np.array([1.0, 0, 0, 0]), np.zeros(3))
+    turned = Pose.from_quaternion(np.array([0.966, 0, 0.259, 0]), np.zeros(3))  # 30° about y
+    poses = [Pose(rotation, -rotation @ centre) for rotation, centre in [
+        (facing.rotation, np.zeros(3)), (turned.rotation, np.zeros(3)),
+        (facing.rotation, np.array([1.0, 0, 0])), (turned.rotation, np.array([1.0, 0, 0]))]]
+    pairs = pose_proximity_pairs(poses, 1)
+    assert (0, 1) not in pairs and (2, 3) not in pairs
+    # each image still gets its nearest camera with a baseline (1 m away)
+    assert {index for pair in pairs for index in pair} == {0, 1, 2, 3}

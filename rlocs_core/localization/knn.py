@@ -10,27 +10,42 @@ from rlocs_core.features import nearest_l2
 from rlocs_core.localization.records import Correspondences
 
 # With several descriptors per point, the second-nearest distinct point is looked for
-# among this many neighbours; if all are the same point the match is unambiguous.
+# among this many neighbours first; rows whose neighbours are all one point search again,
+# among ever more (a track of 8+ descriptors fills the first 8 with its own).
 NEIGHBOURS_FOR_ALL = 8
 
 
 def knn_match(query_descriptors: np.ndarray, descriptors: np.ndarray, point_of: np.ndarray,
               ratio_threshold: float) -> Correspondences:
     """Query keypoint i matches the point of its nearest descriptor if d1 < ratio · d2,
-    d2 being the distance to the nearest descriptor of another point."""
+    d2 being the distance to the nearest descriptor of another point (none where every
+    descriptor belongs to that one point: then the match is unambiguous)."""
     if len(query_descriptors) == 0 or len(descriptors) == 0:
         return Correspondences.empty()
     repeated_points = len(np.unique(point_of)) < len(point_of)
     k = min(NEIGHBOURS_FOR_ALL if repeated_points else 2, len(descriptors))
     distances, nearest = nearest_l2(query_descriptors, descriptors, k)
-    points = point_of[nearest]
-    other = points != points[:, :1]
-    has_other = other.any(axis=1)
-    second = np.where(has_other, distances[np.arange(len(points)), other.argmax(axis=1)], np.inf)
+    best = point_of[nearest[:, 0]]
+    second = _nearest_other_point(distances, point_of[nearest], best)
+    lacking = np.flatnonzero(np.isinf(second))
+    while len(lacking) and k < len(descriptors):
+        k = min(4 * k, len(descriptors))
+        distances_k, nearest_k = nearest_l2(query_descriptors[lacking], descriptors, k)
+        second[lacking] = _nearest_other_point(distances_k, point_of[nearest_k], best[lacking])
+        lacking = lacking[np.isinf(second[lacking])]
     keep = distances[:, 0] < ratio_threshold * second if ratio_threshold < 1.0 else \
-        np.ones(len(points), bool)
+        np.ones(len(best), bool)
     rows = np.flatnonzero(keep)
-    return Correspondences(rows.astype(np.int64), points[rows, 0].astype(np.int64))
+    return Correspondences(rows.astype(np.int64), best[rows].astype(np.int64))
+
+
+def _nearest_other_point(distances: np.ndarray, points: np.ndarray,
+                         best: np.ndarray) -> np.ndarray:
+    """Per row, the distance to the nearest neighbour of a point other than ``best`` (inf
+    where all the row's neighbours are ``best``'s); neighbours are nearest first."""
+    other = points != best[:, None]
+    found = distances[np.arange(len(points)), other.argmax(axis=1)]
+    return np.where(other.any(axis=1), found, np.inf)
 
 
 def guided_match(query_keypoints: np.ndarray, query_descriptors: np.ndarray,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from rlocs_core.features import Matches
-from rlocs_core.geometry import Camera, Pose
+from rlocs_core.geometry import MIN_BASELINE_M, Camera, Pose
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -38,9 +38,13 @@ def epipolar_inliers(
     keypoints2: np.ndarray, camera2: Camera, pose2: Pose,
     matches: Matches, max_error_px: float,
 ) -> Matches:
-    """The matches within ``max_error_px`` (Sampson) of the known epipolar geometry."""
+    """The matches within ``max_error_px`` (Sampson) of the known epipolar geometry; none
+    for cameras less than ``MIN_BASELINE_M`` apart, whose epipolar geometry is undefined (a
+    zero essential matrix would "verify" every match, outliers included)."""
     if len(matches) == 0:
         return matches
+    if np.linalg.norm(pose1.center - pose2.center) < MIN_BASELINE_M:
+        return Matches(matches.indices[:0], matches.scores[:0])
     keep = sampson_distances_px(
         keypoints1, camera1, pose1, keypoints2, camera2, pose2, matches
     ) < max_error_px

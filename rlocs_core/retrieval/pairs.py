@@ -8,7 +8,7 @@ import numpy as np
 
 from rlocs_core.config.settings import SearchSettings
 from rlocs_core.errors import PluginError
-from rlocs_core.geometry import Pose
+from rlocs_core.geometry import MIN_BASELINE_M, Pose
 from rlocs_core.retrieval.search import SearchIndex
 
 
@@ -50,13 +50,14 @@ def ordered_descriptors(described: Mapping[str, np.ndarray], names: list[str],
 def pose_proximity_pairs(
     poses: list[Pose], k: int, max_angle_deg: float = 90.0
 ) -> list[tuple[int, int]]:
-    """Each image with its k nearest camera centres among those viewing a similar direction."""
+    """Each image with its k nearest camera centres among those viewing a similar direction
+    and at least ``MIN_BASELINE_M`` away: cameras sharing a centre are the nearest of all,
+    yet give nothing to verify or triangulate."""
     centers = np.stack([pose.center for pose in poses])
     axes = np.stack([pose.rotation[2] for pose in poses])  # viewing direction in world frame
     distance = np.linalg.norm(centers[:, None] - centers[None], axis=2)
     facing = axes @ axes.T >= np.cos(np.radians(max_angle_deg))
-    distance[~facing] = np.inf
-    np.fill_diagonal(distance, np.inf)
+    distance[~facing | (distance < MIN_BASELINE_M)] = np.inf  # the diagonal too
     pairs = set()
     for i, row in enumerate(np.argsort(distance, axis=1, kind="stable")[:, :k]):
         pairs.update((min(i, int(j)), max(i, int(j))) for j in row if np.isfinite(distance[i, j]))
