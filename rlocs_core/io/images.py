@@ -15,10 +15,13 @@ if TYPE_CHECKING:
 
 
 def read_image(path: Path) -> np.ndarray:
-    """RGB uint8 (H, W, 3). Missing, unreadable and truncated files raise ``InputError``."""
+    """RGB uint8 (H, W, 3). Missing, empty, unreadable and truncated files raise
+    ``InputError``."""
     if not path.is_file():
         raise InputError(f"image {path} does not exist; check the session's records_camera.txt")
     data = np.fromfile(path, dtype=np.uint8)
+    if data.size == 0:  # cv2.imdecode raises its own error on an empty buffer
+        raise InputError(f"image {path} is empty (0 bytes); re-copy or replace the file")
     if not looks_complete(data):
         raise InputError(f"image {path} is truncated (its end marker is missing); re-copy the file")
     image = cv2.imdecode(data, cv2.IMREAD_COLOR)

@@ -163,7 +163,7 @@ class Localizer:
             return value
 
         feature = self.escalation.feature_for(pixels, steps, timed)
-        query = timed("extraction", lambda: self._query(name, pixels, camera, feature, timed))
+        query = self._query(name, pixels, camera, feature, timed)
         if descriptor is None:
             descriptor = timed("retrieval", lambda: self.components.global_descriptor
                                .describe_named(name, pixels))
@@ -202,13 +202,15 @@ class Localizer:
 
     def _query(self, name: str, pixels: np.ndarray, camera: Camera, feature: LocalFeature,
                timed) -> Query:
-        features = feature.extract(pixels)
-        features = features.with_image_size(pixels.shape[1], pixels.shape[0])
+        """The query's features (timed as ``extraction``) and, with a segmenter, the labels at
+        its keypoints (as ``segmentation``, and only there)."""
+        features = timed("extraction", lambda: feature.extract(pixels).with_image_size(
+            pixels.shape[1], pixels.shape[0]))
         labels = None
         segmenter = self.components.segmenter
         if segmenter is not None:
-            label_map = timed("segmentation", lambda: segmenter.segment_named(name, pixels))
-            labels = sample_labels(label_map, features.keypoints)
+            labels = timed("segmentation", lambda: sample_labels(
+                segmenter.segment_named(name, pixels), features.keypoints))
         return Query(name, features, camera, labels)
 
     def _finish(self, result: QueryResult, query: Query, fit: PoseFit, timed) -> None:

@@ -8,6 +8,7 @@ import numpy as np
 from rlocs_core.config.settings import RefinementSettings
 from rlocs_core.geometry import position_error, rotation_error_deg
 from rlocs_core.interfaces import PoseSolver
+from rlocs_core.localization.candidates import finite_pose
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import PoseFit, Uncertainty
 from rlocs_core.maps.scene_map import SceneMap
@@ -32,9 +33,9 @@ def pose_uncertainty(fit: PoseFit, query: Query, solver: PoseSolver, scene_map: 
             continue
         for _ in range(settings.samples_per_fraction):
             chosen = inliers.subset(rng.choice(len(inliers), size, replace=False))
-            sub = solver.refine(query.points2d(chosen.keypoints),
-                                scene_map.points3d[chosen.points], query.camera,
-                                fit.cam_from_world)
+            sub = finite_pose(solver.refine(query.points2d(chosen.keypoints),
+                                            scene_map.points3d[chosen.points], query.camera,
+                                            fit.cam_from_world), solver)
             if sub is None:
                 continue
             positions.append(position_error(sub, fit.cam_from_world))
