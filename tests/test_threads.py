@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from rlocs_core.execution.executor import Executor
 from rlocs_core.execution.tasks import PerThread, Task
@@ -105,6 +106,9 @@ def _sift_night_map(scene: Path, out: Path, workers: int):
     return scene_map
 
 
+# One library thread each: DenseVLAD's k-means spinning OpenMP threads on a busy 2-core
+# machine took most of the time; the 4 workers still call the plugins at once.
+@pytest.mark.usefixtures("single_threaded")
 def test_sift_night_mapping_is_bit_identical_with_1_and_4_workers(small_scene, tmp_path):
     one = _sift_night_map(small_scene, tmp_path / "one" / "map", 1)
     four = _sift_night_map(small_scene, tmp_path / "four" / "map", 4)
@@ -122,6 +126,7 @@ def test_sift_night_mapping_is_bit_identical_with_1_and_4_workers(small_scene, t
                                       one.features[image.name].descriptors)
 
 
+@pytest.mark.usefixtures("single_threaded")
 def test_threads_backend_localizes_a_session_as_one_worker_does(small_map, small_scene, tmp_path):
     runs = []
     for count in (1, 4):
