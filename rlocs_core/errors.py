@@ -24,3 +24,8 @@ class OutputError(RlocsError):
 
 class DamagedCacheWarning(UserWarning):
     """A cache entry failed its checksum or could not be read; it is recomputed."""
+
+
+class CacheUnavailableWarning(UserWarning):
+    """The cache cannot be written (disk full, read-only, no permission); the run goes on
+    without it."""

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from rlocs_core.cli.main import main
-from rlocs_core.execution.outputs import MARKER
+from rlocs_core.execution.outputs import OutputKind, write_marker
 from rlocs_core.io.sessions import read_trajectories, trajectories_to_kapture
 from rlocs_core.maps.storage import load_map
 
@@ -137,7 +137,7 @@ def test_not_a_map(small_scene, tmp_path, capsys):
 def test_a_failed_run_leaves_the_previous_output_untouched(small_scene, tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
-    (out / MARKER).write_text("an earlier rlocs output")
+    write_marker(out, OutputKind.RUN)  # an earlier `rlocs run` output
     (out / "earlier.txt").write_text("keep me")
     scene = copy_scene(small_scene, tmp_path)
     first_image(scene / "mapping").write_bytes(b"garbage")
@@ -194,7 +194,7 @@ def marked_copy(small_map: Path, tmp_path: Path) -> Path:
     """An earlier `rlocs run` output: OUT (marked) holding OUT/map."""
     out = tmp_path / "A"
     out.mkdir()
-    (out / MARKER).write_text("an earlier rlocs output")
+    write_marker(out, OutputKind.RUN)  # an earlier `rlocs run` output
     shutil.copytree(small_map, out / "map")
     return out
 

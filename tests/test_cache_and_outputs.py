@@ -8,6 +8,7 @@ import pytest
 from rlocs_core.errors import DamagedCacheWarning, OutputError
 from rlocs_core.execution.outputs import (
     MARKER,
+    OutputKind,
     atomic_directory,
     check_output_directory,
     write_json,
@@ -17,6 +18,7 @@ from rlocs_core.interfaces import LocalFeature
 from rlocs_core.mapping import cache as cache_module
 from rlocs_core.mapping.cache import FeatureCache, feature_cache_identity, source_digest
 
+KIND = OutputKind.MAP
 
 def features(n: int = 5) -> Features:
     rng = np.random.default_rng(n)
@@ -89,15 +91,15 @@ def test_disabled_cache_stores_nothing(tmp_path):
 
 def test_atomic_directory_replaces_only_on_success(tmp_path):
     final = tmp_path / "out"
-    with atomic_directory(final) as staging:
+    with atomic_directory(final, kind=KIND) as staging:
         (staging / "a.txt").write_text("first")
     assert (final / "a.txt").read_text() == "first"
-    with pytest.raises(RuntimeError), atomic_directory(final) as staging:
+    with pytest.raises(RuntimeError), atomic_directory(final, kind=KIND) as staging:
         (staging / "a.txt").write_text("second")
         raise RuntimeError("boom")
     assert (final / "a.txt").read_text() == "first"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
-    with atomic_directory(final) as staging:
+    with atomic_directory(final, kind=KIND) as staging:
         (staging / "b.txt").write_text("third")
     assert sorted(p.name for p in final.iterdir()) == [MARKER, "b.txt"]
 
@@ -136,12 +138,12 @@ def test_an_edited_plugin_module_has_another_source_digest(tmp_path, monkeypatch
 
 
 def test_outputs_replace_only_new_empty_or_marked_directories(tmp_path, monkeypatch):
-    assert check_output_directory(tmp_path / "new") == tmp_path / "new"
+    assert check_output_directory(tmp_path / "new", kind=KIND) == tmp_path / "new"
     (tmp_path / "empty").mkdir()
-    check_output_directory(tmp_path / "empty")
-    with atomic_directory(tmp_path / "marked") as staging:
+    check_output_directory(tmp_path / "empty", kind=KIND)
+    with atomic_directory(tmp_path / "marked", kind=KIND) as staging:
         (staging / "a.txt").write_text("rlocs wrote this")
-    check_output_directory(tmp_path / "marked")
+    check_output_directory(tmp_path / "marked", kind=KIND)
     (tmp_path / "user").mkdir()
     (tmp_path / "user" / "notes.txt").write_text("precious")
     (tmp_path / "file").write_text("x")
@@ -154,7 +156,7 @@ def test_outputs_replace_only_new_empty_or_marked_directories(tmp_path, monkeypa
         (tmp_path / "empty", [], "is the current directory"),
         (tmp_path, [], "is the current directory or holds it"),
     ]:
-        with pytest.raises(OutputError, match=message), atomic_directory(out, inputs):
+        with pytest.raises(OutputError, match=message), atomic_directory(out, inputs, kind=KIND):
             pass
     assert (tmp_path / "user" / "notes.txt").read_text() == "precious"
     assert not list(tmp_path.glob(".*.tmp-*"))

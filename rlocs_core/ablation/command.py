@@ -23,7 +23,14 @@ from rlocs_core.ablation.table import (
 )
 from rlocs_core.ablation.workspace import Workspace
 from rlocs_core.errors import OutputError
-from rlocs_core.execution.outputs import MARKER, MARKER_TEXT, write_json, write_text
+from rlocs_core.execution.outputs import (
+    MARKER,
+    OutputKind,
+    check_marker_kind,
+    write_json,
+    write_marker,
+    write_text,
+)
 from rlocs_core.mapping.cache import default_cache_dir
 from rlocs_core.registry.discovery import default_registry
 
@@ -52,8 +59,10 @@ def prepare_out(out: Path, inputs: list[Path]) -> Path:
     if resolved.is_dir() and any(resolved.iterdir()) and not (resolved / MARKER).is_file():
         raise OutputError(f"--out {out} exists and is not an earlier rlocs output (no {MARKER});"
                           " name a new directory")
+    if (resolved / MARKER).is_file():
+        check_marker_kind(resolved, OutputKind.ABLATION, f"--out {out}")
     resolved.mkdir(parents=True, exist_ok=True)
-    (resolved / MARKER).write_text(MARKER_TEXT)
+    write_marker(resolved, OutputKind.ABLATION)
     return resolved
 
 

@@ -12,7 +12,12 @@ from rlocs_core.cli.evaluate_localization import evaluate_run, write_evaluation
 from rlocs_core.config.recipe import Recipe, snapshot_to_yaml
 from rlocs_core.errors import InputError, RlocsError
 from rlocs_core.evaluation.tables import ReportRow, format_table
-from rlocs_core.execution.outputs import atomic_directory, check_output_directory, write_text
+from rlocs_core.execution.outputs import (
+    OutputKind,
+    atomic_directory,
+    check_output_directory,
+    write_text,
+)
 from rlocs_core.io.sessions import read_session, read_trajectories
 from rlocs_core.localization.session import localization_recipe, localize_session
 from rlocs_core.mapping import build_map
@@ -55,14 +60,14 @@ def run_pipeline(
     fails, OUT holds the map (and recipe.yaml) without results, and the error says so.
     """
     inputs = [mapping, *(path for _, query_dir, truth in queries for path in (query_dir, truth))]
-    check_output_directory(out, inputs)
+    check_output_directory(out, inputs, kind=OutputKind.RUN)
     for _, query_dir, ground_truth in queries:  # fail before hours of mapping, not after
         read_session(query_dir, require_poses=False)
         read_trajectories(ground_truth)
     snapshot = recipe_snapshot(recipe)
     rows: list[ReportRow] = []
     failure: Exception | None = None
-    with atomic_directory(out, inputs) as staging:
+    with atomic_directory(out, inputs, kind=OutputKind.RUN) as staging:
         start = time.perf_counter()
         _, report = build_map(recipe, mapping, staging / "map", cache_root,
                               show_progress=show_progress)

@@ -33,8 +33,9 @@ import kapture.io.csv as kcsv
 import numpy as np
 
 from rlocs_core.errors import InputError
-from rlocs_core.execution.outputs import atomic_directory, write_json
+from rlocs_core.execution.outputs import OutputKind, atomic_directory, write_json
 from rlocs_core.geometry import Pose
+from rlocs_core.io.names import inside
 from rlocs_core.io.sessions import (
     IMAGES_DIR,
     RecordKey,
@@ -109,7 +110,7 @@ class _SessionBuilder:
         )
         name = f"{label}/{image.name}"
         self.records[key] = name
-        _link(image.path, self.root / IMAGES_DIR / name)
+        _link(image.path, inside(self.root / IMAGES_DIR, name))
         if pose is not None:
             self.poses[key] = pose
         return key
@@ -146,7 +147,10 @@ def combine_scenes(
     inputs = [_read_scene(scene) for scene in scenes]
     offsets = {s.label: (i * float(spacing_m), 0.0, 0.0) for i, s in enumerate(scenes)}
     counter = [0]
-    with atomic_directory(out) as staging:
+    # Every input, so that writing ``out`` cannot delete one (out holding a scene, say).
+    sources = [path for scene in scenes for path in (scene.mapping_dir, *(
+        part for query in scene.queries for part in (query.query_dir, query.ground_truth)))]
+    with atomic_directory(out, sources, kind=OutputKind.COMBINED_DATASET) as staging:
         mapping = _SessionBuilder(staging / MAPPING, counter)
         for scene, (session, _) in zip(scenes, inputs, strict=True):
             shift = np.asarray(offsets[scene.label])

@@ -69,8 +69,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from rlocs_core.errors import InputError
-from rlocs_core.execution.outputs import atomic_directory
+from rlocs_core.execution.outputs import OutputKind, atomic_directory
 from rlocs_core.io.images import read_image
+from rlocs_core.io.names import inside
 from rlocs_core.io.sessions import IMAGES_DIR, RECORDS_FILE, SENSORS_FILE, read_session
 from rlocs_core.synthetic.colour import linear_to_srgb8, srgb_to_linear
 
@@ -224,14 +225,14 @@ def make_night_session(query_dir: Path, out_dir: Path, settings: NightSettings) 
     if not query_dir.is_dir():
         raise InputError(f"query session {query_dir} does not exist")
     session = read_session(query_dir, require_poses=False)
-    with atomic_directory(out_dir) as staging:
+    with atomic_directory(out_dir, [query_dir], kind=OutputKind.NIGHT_SESSION) as staging:
         kcsv.kapture_to_dir(str(staging), kapture.Kapture(
             sensors=kcsv.sensors_from_file(str(query_dir / SENSORS_FILE)),
             records_camera=kcsv.records_camera_from_file(str(query_dir / RECORDS_FILE)),
         ))
         for image in session.images:
             night = degrade(read_image(image.path), settings, image_rng(settings.seed, image.name))
-            _write_image(staging / IMAGES_DIR / image.name, night)
+            _write_image(inside(staging / IMAGES_DIR, image.name), night)
     return out_dir
 
 

@@ -30,6 +30,7 @@ from rlocs_core.importers.sources import (
     read_nvm_cameras,
     require_file,
 )
+from rlocs_core.io.names import NameSet
 
 SPLITS = {"mapping": "dataset_train.txt", "query": "dataset_test.txt"}
 HEADER_LINES = 3
@@ -38,10 +39,12 @@ HEADER_LINES = 3
 def read_split(path: Path) -> dict[str, Pose]:
     """{image: cam_from_world} of a ``dataset_*.txt`` file."""
     poses: dict[str, Pose] = {}
+    names = NameSet()
     for number, fields in data_lines(path, skip=HEADER_LINES):
         if len(fields) != 8:
             raise InputError(f"{path}:{number}: expected 'IMAGE X Y Z W P Q R', got "
                              f"{' '.join(fields)!r}")
+        names.add(fields[0], f"{path}:{number}")
         values = floats(path, number, fields[1:], "the position and quaternion")
         if np.linalg.norm(values[3:]) < 1e-12:
             raise InputError(f"{path}:{number}: the quaternion is zero")

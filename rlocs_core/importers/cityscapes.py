@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from rlocs_core import __version__
 from rlocs_core.errors import InputError
-from rlocs_core.execution.outputs import atomic_directory, write_json
+from rlocs_core.execution.outputs import OutputKind, atomic_directory, write_json
 from rlocs_core.importers.layout import METADATA, image_size, transfer_files
 from rlocs_core.segmentation.labels import IGNORE_ID as IGNORE
 
@@ -110,7 +110,7 @@ def import_cityscapes(src: Path, out: Path, options: Any, copy: bool, show_progr
     """The ``cityscapes`` importer (see the module docstring)."""
     src = Path(src)
     frames = find_frames(src, options.split, options.split[0] if options.split else "val")
-    with atomic_directory(Path(out), [src]) as staging:
+    with atomic_directory(Path(out), [src], kind=OutputKind.DATASET) as staging:
         transfers, counts = [], {}
         for split, image in tqdm(frames, desc="labels", unit="image", leave=False,
                                  disable=not show_progress):

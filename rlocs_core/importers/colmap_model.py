@@ -11,6 +11,7 @@ so, and the dataset has no ground truth.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ from rlocs_core.errors import InputError
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.importers.layout import ImportedImage, LocalizationDataset
 from rlocs_core.importers.sources import camera_from_fields, data_lines, require_file
+from rlocs_core.io.names import NameSet
 
 MODEL_FILES = ("cameras", "images", "points3D")
 MODEL_DIRS = ("sparse/0", "sparse", ".")
@@ -51,11 +53,27 @@ def read_colmap_model(directory: Path) -> dict[str, tuple[Camera, Pose]]:
         raise InputError(f"the COLMAP model in {directory} cannot be read ({error})") from None
     cameras = {camera_id: _camera(directory, camera)
                for camera_id, camera in reconstruction.cameras.items()}
+    _check_names(directory / f"images{ext}", reconstruction.images.values())
     return {
         image.name: (cameras[image.camera_id], Pose.from_pycolmap(image.cam_from_world()))
         for image in sorted(reconstruction.images.values(), key=lambda i: i.name)
         if image.has_pose
     }
+
+
+def _check_names(images_file: Path, images: Iterable[Any]) -> None:
+    """Every image name of the model is valid and appears once; errors name the line of
+    images.txt (of images.bin, the image id)."""
+    lines: dict[str, int] = {}
+    if images_file.suffix == ".txt":
+        for number, fields in data_lines(images_file):
+            # Image lines: IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME.
+            if len(fields) >= 10:
+                lines.setdefault(fields[9], number)
+    names = NameSet()
+    for image in images:
+        names.add(image.name, f"{images_file}:{lines[image.name]}" if image.name in lines
+                  else f"{images_file}: image {image.image_id}")
 
 
 def _camera(directory: Path, camera: Any) -> Camera:
@@ -69,9 +87,9 @@ def _camera(directory: Path, camera: Any) -> Camera:
 def read_query_list(path: Path) -> dict[str, Camera | None]:
     """``NAME`` or ``NAME MODEL W H PARAMS...`` per line: {name: intrinsics or None}."""
     queries: dict[str, Camera | None] = {}
+    names = NameSet()
     for number, fields in data_lines(path):
-        if fields[0] in queries:
-            raise InputError(f"{path}:{number}: image {fields[0]} is listed twice")
+        names.add(fields[0], f"{path}:{number}")
         queries[fields[0]] = camera_from_fields(path, number, fields[1:]) if len(fields) > 1 \
             else None
     if not queries:

@@ -26,8 +26,14 @@ from tqdm import tqdm
 
 from rlocs_core import __version__
 from rlocs_core.errors import InputError
-from rlocs_core.execution.outputs import atomic_directory, check_output_directory, write_json
+from rlocs_core.execution.outputs import (
+    OutputKind,
+    atomic_directory,
+    check_output_directory,
+    write_json,
+)
 from rlocs_core.geometry import Camera, Pose
+from rlocs_core.io.names import NameSet, inside
 from rlocs_core.io.sessions import IMAGES_DIR, RecordKey, trajectories_to_kapture
 
 METADATA = "rlocs_dataset.json"
@@ -99,10 +105,11 @@ def write_localization_dataset(
     """Write ``dataset`` to ``out`` atomically; ``sources`` are the inputs it must not hold."""
     _check_dataset(dataset)
     inputs = list(sources)
-    check_output_directory(Path(out), inputs)  # before the checks, not after
+    # Before the checks, not after.
+    check_output_directory(Path(out), inputs, kind=OutputKind.DATASET)
     check_sizes(dataset.mapping, show_progress, "mapping")
     check_sizes(dataset.query, show_progress, "query")
-    with atomic_directory(Path(out), inputs) as staging:
+    with atomic_directory(Path(out), inputs, kind=OutputKind.DATASET) as staging:
         write_session(staging / "mapping", dataset.mapping, True, copy, show_progress)
         query_keys = (write_session(staging / "query", dataset.query, False, copy,
                                     show_progress) if dataset.query else {})
@@ -131,11 +138,10 @@ def _check_dataset(dataset: LocalizationDataset) -> None:
         raise InputError(f"{dataset.dataset}: the mapping set is empty; check the source "
                          "directory and the split or list files")
     for what, images in (("mapping", dataset.mapping), ("query", dataset.query)):
-        names = [image.name for image in images]
-        if len(set(names)) != len(names):
-            duplicate = next(n for n in names if names.count(n) > 1)
-            raise InputError(f"{dataset.dataset}: image {duplicate} is listed twice in the "
-                             f"{what} set")
+        # The importers check the names where they read them; this holds for any dataset.
+        names = NameSet()
+        for number, image in enumerate(images):
+            names.add(image.name, f"{dataset.dataset}: {what} image {number}")
     missing = [i.name for i in dataset.mapping if i.pose is None]
     if missing:
         raise InputError(f"{dataset.dataset}: mapping image {missing[0]} has no pose "
@@ -171,7 +177,7 @@ def write_session(root: Path, images: Sequence[ImportedImage], with_poses: bool,
         poses = {keys[i.name]: i.pose for i in images if i.pose is not None}
         kcsv.trajectories_to_file(str(root / "sensors" / "trajectories.txt"),
                                   trajectories_to_kapture(poses))
-    transfer_files([(i.source, root / IMAGES_DIR / i.name) for i in images], copy,
+    transfer_files([(i.source, inside(root / IMAGES_DIR, i.name)) for i in images], copy,
                    show_progress, f"{'copying' if copy else 'linking'} {root.name} images")
     return keys
 

@@ -22,9 +22,10 @@ from typing import Any
 
 from rlocs_core import __version__
 from rlocs_core.errors import InputError
-from rlocs_core.execution.outputs import atomic_directory, write_json, write_text
+from rlocs_core.execution.outputs import OutputKind, atomic_directory, write_json, write_text
 from rlocs_core.importers.layout import METADATA, transfer_files
 from rlocs_core.importers.sources import require_dir, require_file
+from rlocs_core.io.names import check_name, inside
 from rlocs_core.retrieval.revisited import unpickle_ground_truth
 
 EXTENSION = ".jpg"
@@ -50,6 +51,9 @@ def read_ground_truth(path: Path) -> dict[str, Any]:
                              f"{', '.join(missing) or 'a 4-value bbx'}")
         if any(not 0 <= i < len(gnd["imlist"]) for k in PROTOCOL_KEYS for i in entry[k]):
             raise InputError(f"{path}: query {number} has an index outside imlist")
+    for key in ("imlist", "qimlist"):
+        for number, name in enumerate(gnd[key]):
+            check_name(name, f"{path}: {key}[{number}]")
     return gnd
 
 
@@ -65,8 +69,8 @@ def import_revisited(dataset: str, src: Path, out: Path, copy: bool,
     names = list(dict.fromkeys([*gnd["imlist"], *gnd["qimlist"]]))
     for name in names:
         require_file(images, f"{name}{EXTENSION}", f"an image {gnd_name} lists")
-    with atomic_directory(Path(out), [src]) as staging:
-        transfer_files([(images / f"{n}{EXTENSION}", staging / "jpg" / f"{n}{EXTENSION}")
+    with atomic_directory(Path(out), [src], kind=OutputKind.DATASET) as staging:
+        transfer_files([(images / f"{n}{EXTENSION}", inside(staging / "jpg", f"{n}{EXTENSION}"))
                         for n in names], copy, show_progress, "images")
         write_text(staging / "database.txt",
                    "".join(f"{n}{EXTENSION}\n" for n in gnd["imlist"]))

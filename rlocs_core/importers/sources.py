@@ -14,6 +14,7 @@ import numpy as np
 
 from rlocs_core.errors import InputError
 from rlocs_core.geometry import Camera, Pose
+from rlocs_core.io.names import NameSet, check_name
 
 
 def require_file(root: Path, relative: str | Path, what: str) -> Path:
@@ -74,9 +75,9 @@ def camera_from_fields(path: Path, number: int, fields: list[str]) -> Camera:
 def read_intrinsics_list(path: Path) -> dict[str, Camera]:
     """A ``NAME MODEL WIDTH HEIGHT PARAMS...`` list (Aachen's ``*_with_intrinsics.txt``)."""
     cameras: dict[str, Camera] = {}
+    names = NameSet()
     for number, fields in data_lines(path):
-        if fields[0] in cameras:
-            raise InputError(f"{path}:{number}: image {fields[0]} is listed twice")
+        names.add(fields[0], f"{path}:{number}")
         cameras[fields[0]] = camera_from_fields(path, number, fields[1:])
     if not cameras:
         raise InputError(f"{path} lists no images")
@@ -118,6 +119,7 @@ def read_nvm_cameras(path: Path) -> list[NvmCamera]:
         if len(fields) < 10:
             raise InputError(f"{path}:{number or 'end'}: expected a camera line "
                              "'NAME FOCAL QW QX QY QZ CX CY CZ RADIAL 0'")
+        check_name(fields[0], f"{path}:{number}")
         values = floats(path, number, fields[1:10], "the focal, quaternion, centre and "
                         "distortion")
         rotation = Pose.from_quaternion(np.asarray(values[1:5]), np.zeros(3)).rotation

@@ -15,6 +15,7 @@ import numpy as np
 from rlocs_core.errors import InputError
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.io.images import check_image_size, read_image
+from rlocs_core.io.names import NameSet
 
 SENSORS_FILE = Path("sensors") / "sensors.txt"
 RECORDS_FILE = Path("sensors") / "records_camera.txt"
@@ -121,7 +122,10 @@ def read_session(root: Path, require_poses: bool, check_images: bool = True) -> 
     cameras: dict[str, Camera] = {}
     images: list[SessionImage] = []
     poses: dict[str, Pose] = {}
+    names, lines = NameSet(), _record_lines(root / RECORDS_FILE)
     for timestamp, sensor_id, name in kapture.flatten(records, is_sorted=True):
+        # Before the name makes a path: a name may not lead out of records_data.
+        names.add(name, f"{root / RECORDS_FILE}:{_next_line(lines, name)}")
         if sensor_id not in cameras:
             cameras[sensor_id] = _camera(root, sensors.get(sensor_id), sensor_id, name)
         path = root / IMAGES_DIR / name
@@ -133,6 +137,23 @@ def read_session(root: Path, require_poses: bool, check_images: bool = True) -> 
     if not images:
         raise InputError(f"kapture session {root} has no images in {RECORDS_FILE}")
     return Session(root, images, poses)
+
+
+def _record_lines(path: Path) -> dict[str, list[int]]:
+    """The line numbers of each image name in a records file, for the error messages
+    (kapture's reader keeps none)."""
+    lines: dict[str, list[int]] = {}
+    for number, line in enumerate(path.read_text(errors="replace").splitlines(), start=1):
+        fields = [field.strip() for field in line.split(",")]
+        if len(fields) >= 3 and not line.lstrip().startswith("#"):
+            lines.setdefault(fields[2], []).append(number)
+    return lines
+
+
+def _next_line(lines: dict[str, list[int]], name: str) -> str:
+    """The line of ``name``'s next occurrence ("?" where it cannot be told)."""
+    numbers = lines.get(name, [])
+    return str(numbers.pop(0)) if numbers else "?"
 
 
 def _camera(root: Path, sensor: Any, sensor_id: str, name: str) -> Camera:

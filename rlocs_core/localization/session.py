@@ -22,6 +22,7 @@ from rlocs_core.errors import InputError
 from rlocs_core.execution.executor import Executor
 from rlocs_core.execution.journal import Journal
 from rlocs_core.execution.outputs import (
+    OutputKind,
     atomic_directory,
     check_output_directory,
     write_json,
@@ -157,7 +158,8 @@ def localize_session(
     taken from the journal; only the others are localized."""
     registry = registry or default_registry()
     inputs = [Path(map_dir), Path(query_dir)]
-    out_dir = check_output_directory(out_dir, inputs)  # before the work, not after
+    # Before the work, not after.
+    out_dir = check_output_directory(out_dir, inputs, kind=OutputKind.LOCALIZATION)
     session = read_session(Path(query_dir), require_poses=False)
     start = time.perf_counter()
     localizer = Localizer(load_map(Path(map_dir)), recipe, registry)
@@ -177,7 +179,7 @@ def localize_session(
         journal.append(image.name, _journal_payload(image, result))
         results[left[position]] = result
     run = LocalizationRun(session, results, map_load_seconds, len(results) - len(left))
-    with atomic_directory(out_dir, inputs) as staging:
+    with atomic_directory(out_dir, inputs, kind=OutputKind.LOCALIZATION) as staging:
         write_results(run, staging, recipe_snapshot(recipe, registry), Path(map_dir))
     journal.remove()
     return run

@@ -19,7 +19,7 @@ from rlocs_core import __version__
 from rlocs_core.config.recipe import Recipe, snapshot_to_yaml
 from rlocs_core.errors import InputError
 from rlocs_core.execution.executor import Executor
-from rlocs_core.execution.outputs import atomic_directory, check_output_directory
+from rlocs_core.execution.outputs import OutputKind, atomic_directory, check_output_directory
 from rlocs_core.execution.tasks import PerThread, Task
 from rlocs_core.features import Features, Matches
 from rlocs_core.geometry import Camera, Pose
@@ -71,7 +71,8 @@ def build_map(
     """Build the map of ``mapping_dir`` and write it to ``out_dir`` (replaced when complete);
     with the learned escalation step on (and its weights installed), its part too."""
     registry = registry or default_registry()
-    check_output_directory(out_dir, [mapping_dir])  # before the work, not after
+    # Before the work, not after.
+    check_output_directory(out_dir, [mapping_dir], kind=OutputKind.MAP)
     session = read_session(Path(mapping_dir), require_poses=True)
     components = Components.from_recipe(recipe, registry)
     executor = Executor.from_settings(recipe.execution, show_progress)
@@ -90,7 +91,7 @@ def build_map(
             features = _local_features(learned_recipe, session, learned, cache_root, executor,
                                        "learned features")
             scene_map.learned = _map_part(learned_recipe, learned, features, shared, {})
-    with atomic_directory(Path(out_dir), [mapping_dir]) as staging:
+    with atomic_directory(Path(out_dir), [mapping_dir], kind=OutputKind.MAP) as staging:
         save_map(scene_map, staging)
     return scene_map, _report(scene_map, len(shared.index_pairs), seconds)
 

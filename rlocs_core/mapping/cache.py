@@ -9,6 +9,7 @@ damaged one is recomputed, with a ``DamagedCacheWarning``.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -18,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from rlocs_core.errors import DamagedCacheWarning
+from rlocs_core.errors import CacheUnavailableWarning, DamagedCacheWarning
 from rlocs_core.features import DescriptorMetric, Features
 from rlocs_core.interfaces import Plugin
 from rlocs_core.registry.digests import source_digest
@@ -64,6 +65,8 @@ class FeatureCache:
         digest = hashlib.sha256(
             json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:20]
         self.directory = None if root is None else Path(root) / identity["plugin"] / digest
+        # False once a store failed: the entries already there are still read.
+        self.writable = True
 
     @classmethod
     def for_plugin(cls, root: Path | None, plugin: Plugin, identity: dict[str, Any]
@@ -98,20 +101,34 @@ class FeatureCache:
         except Exception as error:  # zip, numpy and enum errors alike: never trust it
             warnings.warn(f"feature cache entry {entry} for {image_path} is damaged ({error}); "
                           "recomputing it", DamagedCacheWarning, stacklevel=2)
-            entry.unlink(missing_ok=True)
+            with contextlib.suppress(OSError):  # a read-only cache keeps it; it is not trusted
+                entry.unlink(missing_ok=True)
             return None
 
     def store(self, image_path: Path, features: Features) -> None:
-        """Write the image's features (atomically: a reader never sees half an entry)."""
+        """Write the image's features (atomically: a reader never sees half an entry).
+
+        A cache that cannot be written (disk full, read-only) stores nothing more in this
+        run, with a ``CacheUnavailableWarning`` (and no temporary file left): it is a
+        shortcut, not worth the run.
+        """
         entry = self._entry(image_path)
-        if entry is None:
+        if entry is None or not self.writable:
             return
-        entry.parent.mkdir(parents=True, exist_ok=True)
         temporary = entry.with_name(f".{entry.stem}.tmp-{os.getpid()}.npz")
         arrays = {"keypoints": features.keypoints, "scores": features.scores,
                   "descriptors": features.descriptors}
         if features.part is not None:
             arrays.update(part=features.part, part_widths=np.asarray(features.part_widths))
-        np.savez(temporary, **arrays, metric=features.metric.value,
-                 checksum=_checksum(arrays, features.metric.value))
-        os.replace(temporary, entry)
+        try:
+            entry.parent.mkdir(parents=True, exist_ok=True)
+            np.savez(temporary, **arrays, metric=features.metric.value,
+                     checksum=_checksum(arrays, features.metric.value))
+            os.replace(temporary, entry)
+        except OSError as error:
+            with contextlib.suppress(OSError):
+                temporary.unlink(missing_ok=True)
+            warnings.warn(f"feature cache {self.directory} cannot be written ({error}); "
+                          "going on without storing features", CacheUnavailableWarning,
+                          stacklevel=2)
+            self.writable = False

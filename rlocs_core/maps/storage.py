@@ -30,6 +30,7 @@ from rlocs_core.io.feature_configs import (
     KEYPOINTS_FIELDS,
     read_feature_config,
 )
+from rlocs_core.io.names import inside
 from rlocs_core.io.sessions import RECORDS_FILE, read_session, trajectories_to_kapture
 from rlocs_core.maps.manifest import MapManifest
 from rlocs_core.maps.map_features import (
@@ -113,14 +114,15 @@ def _save_features(scene_map: SceneMap, root: Path) -> None:
     )
     for i, image in enumerate(scene_map.images):
         features = scene_map.features[image.name]
-        _write_array(kfeatures.get_keypoints_fullpath(keypoints_type, str(root), image.name),
+        _write_array(root, kfeatures.get_keypoints_fullpath(keypoints_type, str(root),
+                                                            image.name),
                      features.keypoints.astype(np.float32))
         _write_array(
-            kfeatures.get_descriptors_fullpath(keypoints_type, str(root), image.name),
+            root, kfeatures.get_descriptors_fullpath(keypoints_type, str(root), image.name),
             features.descriptors.astype(dtype),
         )
         _write_array(
-            kfeatures.get_global_features_fullpath(global_type, str(root), image.name),
+            root, kfeatures.get_global_features_fullpath(global_type, str(root), image.name),
             scene_map.global_descriptors[i : i + 1].astype(np.float32),
         )
         keypoints.add(image.name)
@@ -170,9 +172,11 @@ def _save_points(scene_map: SceneMap, root: Path) -> None:
     kcsv.observations_to_file(str(root / OBSERVATIONS), observations)
 
 
-def _write_array(path: str, array: np.ndarray) -> None:
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    kfeatures.array_to_file(path, array)
+def _write_array(root: Path, path: str, array: np.ndarray) -> None:
+    # The path holds an image name: it must not lead out of the map.
+    target = inside(root, Path(path).relative_to(root))
+    target.parent.mkdir(parents=True, exist_ok=True)
+    kfeatures.array_to_file(str(target), array)
 
 
 def load_map(root: Path, features_in_memory: bool = False) -> SceneMap:

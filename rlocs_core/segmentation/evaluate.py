@@ -26,7 +26,7 @@ from tqdm import tqdm
 from rlocs_core import __version__
 from rlocs_core.config.catalog import resolve_recipe_path
 from rlocs_core.errors import InputError, OutputError, PluginError, RecipeError
-from rlocs_core.execution.outputs import atomic_directory, write_json, write_text
+from rlocs_core.execution.outputs import OutputKind, atomic_directory, write_json, write_text
 from rlocs_core.interfaces import Segmenter
 from rlocs_core.registry.discovery import default_registry
 from rlocs_core.registry.recipes import load_recipe
@@ -204,7 +204,7 @@ def evaluate_segmentation(candidates_: list[Candidate], data: Path, split: str =
         writer = LabelWriter(None, data, colour)
         return [evaluate_candidate(c, samples, writer, timing_repeats, show_progress)
                 for c in candidates_]
-    with atomic_directory(out, inputs=[data]) as staging:
+    with atomic_directory(out, inputs=[data], kind=OutputKind.SEGMENTATION_EVALUATION) as staging:
         rows = []
         for index, candidate in enumerate(candidates_):
             folder = staging / "labels" / f"{index}-{candidate.plugin}"

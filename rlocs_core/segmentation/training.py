@@ -27,7 +27,12 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from tqdm import tqdm
 
 from rlocs_core.errors import InputError, RecipeError
-from rlocs_core.execution.outputs import MARKER, MARKER_TEXT, check_output_directory, write_json
+from rlocs_core.execution.outputs import (
+    OutputKind,
+    check_output_directory,
+    write_json,
+    write_marker,
+)
 from rlocs_core.segmentation.bisenetv2.checkpoint import (
     load_state_strictly,
     read_checkpoint,
@@ -241,13 +246,13 @@ def _check_same_run(state: dict[str, Any], config: TrainingConfig, data: list[st
 def prepare_output(out: Path, inputs: Sequence[Path]) -> Path:
     """The output directory, created and marked; an earlier run's directory is kept (to
     resume), anything else rlocs did not write is refused."""
-    out = check_output_directory(out, inputs)
+    out = check_output_directory(out, inputs, kind=OutputKind.SEGMENTATION_TRAINING)
     if out.is_dir() and any(out.iterdir()) and not (out / SUMMARY).is_file() \
             and not (out / CHECKPOINT).is_file():
         raise InputError(f"output directory {out} holds another rlocs output, not a "
                          "training run; name another --out")
     out.mkdir(parents=True, exist_ok=True)
-    (out / MARKER).write_text(MARKER_TEXT)
+    write_marker(out, OutputKind.SEGMENTATION_TRAINING)
     return out
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rlocs_core.execution.outputs import atomic_directory, strict_json
+from rlocs_core.execution.outputs import OutputKind, atomic_directory, strict_json
 from rlocs_core.synthetic.appearance import day_query_image, night_image
 from rlocs_core.synthetic.camera import PinholeCamera
 from rlocs_core.synthetic.config import SyntheticSceneConfig
@@ -70,6 +70,6 @@ def generate_scene(out_dir: Path | str, config: SyntheticSceneConfig | None = No
         raise FileExistsError(
             f"{out_dir} already exists and is not an empty directory; refusing to overwrite it"
         )
-    with atomic_directory(out_dir) as staging:
+    with atomic_directory(out_dir, kind=OutputKind.SYNTHETIC_SCENE) as staging:
         _write_contents(staging, config)
     return out_dir

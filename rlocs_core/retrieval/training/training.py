@@ -28,7 +28,12 @@ from tqdm import tqdm
 
 from rlocs_core import __version__
 from rlocs_core.errors import InputError
-from rlocs_core.execution.outputs import MARKER, MARKER_TEXT, check_output_directory, write_json
+from rlocs_core.execution.outputs import (
+    OutputKind,
+    check_output_directory,
+    write_json,
+    write_marker,
+)
 from rlocs_core.registry.devices import choose_device
 from rlocs_core.registry.weights import load_checkpoint
 from rlocs_core.retrieval.training.data import Augmentation, ImageStore, TrainingSet, batch_tensor
@@ -118,9 +123,9 @@ def train(config: TrainingConfig, data: TrainingSet, out_dir: Path,
 
 
 def _prepare_output(out_dir: Path) -> Path:
-    out_dir = check_output_directory(Path(out_dir))
+    out_dir = check_output_directory(Path(out_dir), kind=OutputKind.RETRIEVAL_TRAINING)
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / MARKER).write_text(MARKER_TEXT)
+    write_marker(out_dir, OutputKind.RETRIEVAL_TRAINING)
     return out_dir
 
 
