@@ -72,6 +72,24 @@ def test_a_marker_without_a_kind_is_refused(tmp_path):
     assert (old / "data.txt").read_text() == "kept"
 
 
+def test_outputs_written_into_accept_a_marker_without_a_kind(tmp_path):
+    """An ablation (like a training) resumes in its directory and never replaces it: an old
+    marker is accepted and gets its kind; another kind is still refused."""
+    from rlocs_core.ablation.command import prepare_out
+
+    old = tmp_path / "ablation"
+    old.mkdir()
+    (old / outputs.MARKER).write_text(outputs.MARKER_TEXT)
+    (old / "cell.json").write_text("{}")
+    assert prepare_out(old, []) == old.resolve()
+    assert outputs.marker_fields(old)["kind"] == "ablation"
+    assert (old / "cell.json").is_file()
+    with outputs.atomic_directory(tmp_path / "map", kind=outputs.OutputKind.MAP):
+        pass
+    with pytest.raises(OutputError, match=r"another kind of rlocs output \(map, not ablation"):
+        prepare_out(tmp_path / "map", [])
+
+
 def test_night_and_combined_datasets_never_replace_their_input(tmp_path):
     imported = _import(tmp_path, tmp_path / "imported")
     night = make_night_session(imported / "query", tmp_path / "night", NightSettings())

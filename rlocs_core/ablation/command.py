@@ -60,7 +60,7 @@ def prepare_out(out: Path, inputs: list[Path]) -> Path:
         raise OutputError(f"--out {out} exists and is not an earlier rlocs output (no {MARKER});"
                           " name a new directory")
     if (resolved / MARKER).is_file():
-        check_marker_kind(resolved, OutputKind.ABLATION, f"--out {out}")
+        check_marker_kind(resolved, OutputKind.ABLATION, f"--out {out}", unkinded=True)
     resolved.mkdir(parents=True, exist_ok=True)
     write_marker(resolved, OutputKind.ABLATION)
     return resolved

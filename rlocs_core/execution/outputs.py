@@ -71,10 +71,14 @@ def marker_fields(directory: Path) -> dict[str, str] | None:
     return {key.strip(): value.strip() for key, value in pairs}
 
 
-def check_marker_kind(directory: Path, kind: OutputKind, where: str) -> None:
+def check_marker_kind(directory: Path, kind: OutputKind, where: str,
+                      unkinded: bool = False) -> None:
     """A marked ``directory`` may be replaced (or written into) only by an output of its
-    own kind; ``where`` names it in the ``OutputError``."""
+    own kind; ``where`` names it in the ``OutputError``. ``unkinded``: a marker without a
+    kind is accepted (for outputs written into and resumed, never replaced as a whole)."""
     found = (marker_fields(directory) or {}).get("kind")
+    if found is None and unkinded:
+        return
     if found is None:
         # A marker from before kinds were recorded: it may hold any output (a dataset as
         # well as a map), so it is refused rather than guessed.
@@ -88,13 +92,15 @@ def check_marker_kind(directory: Path, kind: OutputKind, where: str) -> None:
                           "directory")
 
 
-def check_output_directory(final: Path, inputs: Iterable[Path] = (), *, kind: OutputKind) -> Path:
+def check_output_directory(final: Path, inputs: Iterable[Path] = (), *, kind: OutputKind,
+                           unkinded: bool = False) -> Path:
     """``final`` resolved, if rlocs may replace it with an output of ``kind``; otherwise an
     ``OutputError``.
 
     ``inputs`` are the files and directories the command reads: none may lie in ``final``.
     A swap into ``final`` that a killed run left half done is finished first, and staging
-    directories of dead processes beside it are removed (``recover_staging``).
+    directories of dead processes beside it are removed (``recover_staging``). ``unkinded``
+    as for ``check_marker_kind``.
     """
     resolved = Path(final).resolve()
     where = f"output directory {final}"
@@ -115,7 +121,7 @@ def check_output_directory(final: Path, inputs: Iterable[Path] = (), *, kind: Ou
                           f"{MARKER}); rlocs would replace it as a whole: remove it or name "
                           "another directory")
     if (resolved / MARKER).is_file():
-        check_marker_kind(resolved, kind, where)
+        check_marker_kind(resolved, kind, where, unkinded)
     return resolved
 
 

@@ -27,6 +27,7 @@ from rlocs_core import __version__
 from rlocs_core.errors import InputError
 from rlocs_core.execution.outputs import OutputKind, atomic_directory, write_json
 from rlocs_core.importers.layout import METADATA, image_size, transfer_files
+from rlocs_core.io.names import inside
 from rlocs_core.segmentation.labels import IGNORE_ID as IGNORE
 
 IMAGE_SUFFIX = "_leftImg8bit.png"
@@ -120,14 +121,16 @@ def import_cityscapes(src: Path, out: Path, options: Any, copy: bool, show_progr
             if image_size(image) != image_size(label):
                 raise InputError(f"{label} is {image_size(label)} but {image} is "
                                  f"{image_size(image)}; labels must match their image")
-            target = staging / "gtFine" / split / city / f"{stem}{TRAIN_IDS_SUFFIX}"
+            # --split names a folder: it may not lead out of OUT either.
+            target = inside(staging, Path("gtFine", split, city, f"{stem}{TRAIN_IDS_SUFFIX}"))
             if has_train_ids:
                 check_train_ids(label)
                 transfers.append((label, target))
             else:
                 target.parent.mkdir(parents=True, exist_ok=True)
                 Image.fromarray(train_ids_from_ids(label)).save(target)
-            transfers.append((image, staging / "leftImg8bit" / split / city / image.name))
+            transfers.append((image, inside(staging, Path("leftImg8bit", split, city,
+                                                          image.name))))
             counts[split] = counts.get(split, 0) + 1
         transfer_files(transfers, copy, show_progress, "images")
         write_json(staging / METADATA, {

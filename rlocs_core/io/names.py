@@ -10,6 +10,7 @@ the output directory. So every name is checked when it is read (:func:`name_prob
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path, PureWindowsPath
 
@@ -88,11 +89,17 @@ def inside(root: Path, relative: str | Path) -> Path:
     root = Path(root)
     target = root / relative
     lexical = os.path.normpath(target)
-    base = os.path.normpath(root)
-    resolved_root = root.resolve()
-    folder = Path(lexical).parent.resolve()
-    if not lexical.startswith(base + os.sep) or not (
-            folder == resolved_root or resolved_root in folder.parents):
-        raise OutputError(f"refusing to write {target}: it resolves to {folder / target.name}, "
-                          f"outside {root}")
+    base = os.path.normpath(os.path.abspath(root))
+    resolved_root, folder = _real(base), _real(os.path.dirname(os.path.abspath(lexical)))
+    if not lexical.startswith(os.path.normpath(root) + os.sep) or not (
+            folder == resolved_root or folder.startswith(resolved_root.rstrip(os.sep) + os.sep)):
+        raise OutputError(f"refusing to write {target}: it resolves to "
+                          f"{os.path.join(folder, target.name)}, outside {root}")
     return target
+
+
+@functools.lru_cache(maxsize=4096)
+def _real(folder: str) -> str:
+    """``folder`` with every symbolic link resolved. Cached: a map writes thousands of files
+    into a few folders, and resolving costs a system call per part of the path."""
+    return os.path.realpath(folder)

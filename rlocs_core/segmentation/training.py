@@ -246,7 +246,8 @@ def _check_same_run(state: dict[str, Any], config: TrainingConfig, data: list[st
 def prepare_output(out: Path, inputs: Sequence[Path]) -> Path:
     """The output directory, created and marked; an earlier run's directory is kept (to
     resume), anything else rlocs did not write is refused."""
-    out = check_output_directory(out, inputs, kind=OutputKind.SEGMENTATION_TRAINING)
+    out = check_output_directory(out, inputs, kind=OutputKind.SEGMENTATION_TRAINING,
+                                 unkinded=True)
     if out.is_dir() and any(out.iterdir()) and not (out / SUMMARY).is_file() \
             and not (out / CHECKPOINT).is_file():
         raise InputError(f"output directory {out} holds another rlocs output, not a "

@@ -123,7 +123,8 @@ def train(config: TrainingConfig, data: TrainingSet, out_dir: Path,
 
 
 def _prepare_output(out_dir: Path) -> Path:
-    out_dir = check_output_directory(Path(out_dir), kind=OutputKind.RETRIEVAL_TRAINING)
+    out_dir = check_output_directory(Path(out_dir), kind=OutputKind.RETRIEVAL_TRAINING,
+                                     unkinded=True)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_marker(out_dir, OutputKind.RETRIEVAL_TRAINING)
     return out_dir
