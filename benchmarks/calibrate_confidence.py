@@ -46,6 +46,7 @@ from sklearn.linear_model import LogisticRegression
 from sklearn.model_selection import StratifiedKFold
 
 from rlocs_core.evaluation.recall import QueryError, evaluate
+from rlocs_core.execution.outputs import write_json
 from rlocs_core.io.sessions import read_trajectories
 from rlocs_core.localization.confidence import FEATURES, SHIPPED_MODEL, confidence_features
 from rlocs_core.localization.records import Uncertainty
@@ -219,7 +220,7 @@ def main() -> None:
         print_reliability(title, table)
     model = model_json(fit(np.array([s["features"] for s in samples]), right), samples,
                        args.recipe)
-    args.model.write_text(json.dumps(model, indent=2) + "\n")
+    write_json(args.model, model)
     print(f"\nwritten {args.model}")
     write_results(args.json, {
         "command": sys.argv, "model": model, "reliability": tables,

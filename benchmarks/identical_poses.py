@@ -133,10 +133,12 @@ def command_record(args: argparse.Namespace) -> None:
         for name in args.recipes:
             poses |= record_recipe(root, name, args, Path(work) / name)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"checkout": str(root), **git_state(root),
-                                    "recipes": args.recipes, "overrides": args.overrides,
-                                    "small_demo": args.small_demo,
-                                    "poses": poses}, indent=1))
+    # Strict JSON (no NaN or infinity); this script imports no rlocs of its own: it records
+    # checkouts of any version.
+    args.out.write_text(json.dumps({
+        "checkout": str(root), **git_state(root), "recipes": args.recipes,
+        "overrides": args.overrides, "small_demo": args.small_demo, "poses": poses},
+        indent=1, allow_nan=False))
     print(f"written {args.out}: {sum(map(len, poses.values()))} queries in "
           f"{len(poses)} scenes")
 

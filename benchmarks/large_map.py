@@ -32,6 +32,7 @@ from bench_common import PAPER_THRESHOLDS, pose_errors, write_results
 
 from rlocs_core.config.catalog import resolve_recipe_path
 from rlocs_core.evaluation.recall import evaluate
+from rlocs_core.execution.outputs import strict_json, write_json
 from rlocs_core.io.sessions import read_session, read_trajectories
 from rlocs_core.localization.localizer import Localizer
 from rlocs_core.maps.storage import load_map
@@ -65,7 +66,7 @@ def build(data: Path, size: int, dtype: str, workers: int) -> dict[str, Any]:
     result = {"mapping_seconds": time.perf_counter() - start,
               "mapping_peak_rss_gib": usage.ru_maxrss * 1024 / GIB,
               "map_disk_gib": sum(p.stat().st_size for p in out.rglob("*") if p.is_file()) / GIB}
-    record.write_text(json.dumps(result, indent=2))
+    write_json(record, result)
     return result
 
 
@@ -145,7 +146,7 @@ def print_table(rows: list[dict[str, Any]]) -> None:
 
 def main() -> None:
     if sys.argv[1:2] == ["--child"]:
-        print(json.dumps(measure(Path(sys.argv[2]), Path(sys.argv[3]), sys.argv[4],
+        print(strict_json(measure(Path(sys.argv[2]), Path(sys.argv[3]), sys.argv[4],
                                  sys.argv[5:])))
         return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -44,6 +44,7 @@ import numpy as np
 import psutil
 
 from rlocs_core import __version__
+from rlocs_core.execution.outputs import write_json
 from rlocs_core.geometry import Pose, position_error, rotation_error_deg
 from rlocs_core.io.sessions import SessionImage, read_session, read_trajectories
 
@@ -339,7 +340,7 @@ def main() -> int:
                   command=" ".join(sys.argv))
     print_table(result)
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(result, indent=2) + "\n")
+    write_json(args.json, result)
     print(f"results in {args.json}")
     ok = result["all_designed"] and result["server_alive_at_end"]
     return 0 if ok else 1

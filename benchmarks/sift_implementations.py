@@ -11,7 +11,6 @@ epipolar geometry. A biased detector shows as a larger median error.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 import warnings
 from collections.abc import Callable
@@ -21,6 +20,7 @@ import cv2
 import numpy as np
 import pycolmap
 
+from rlocs_core.execution.outputs import write_json
 from rlocs_core.features import Features, Matches
 from rlocs_core.io.images import read_image
 from rlocs_core.io.sessions import read_session
@@ -106,17 +106,21 @@ def main() -> None:
             "keypoints": int(np.mean([len(f) for f in features])),
             "matches": len(matches),
             "inliers_1px": int(np.sum(errors < 1.0)),
-            "median_sampson_px": float(np.median(errors[errors < 4.0])),
+            # None where no match is within 4 px (strict JSON has no NaN).
+            "median_sampson_px": (float(np.median(errors[errors < 4.0]))
+                                  if np.any(errors < 4.0) else None),
         })
     print(f"scene {args.scene}, images {first.name} / {second.name}, "
           f"{images[0].shape[1]}x{images[0].shape[0]}, {cv2.getNumThreads()} OpenCV threads")
     print(f"{'implementation':<38} {'s/image':>8} {'kpts':>6} {'matches':>8} {'<1px':>6} "
           f"{'median px':>9}")
     for row in rows:
+        median = row["median_sampson_px"]
         print(f"{row['implementation']:<38} {row['seconds_per_image']:>8.3f} {row['keypoints']:>6} "
-              f"{row['matches']:>8} {row['inliers_1px']:>6} {row['median_sampson_px']:>9.3f}")
+              f"{row['matches']:>8} {row['inliers_1px']:>6} "
+              f"{float('nan') if median is None else median:>9.3f}")
     if args.json:
-        args.json.write_text(json.dumps(rows, indent=2))
+        write_json(args.json, rows)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ import warnings
 import numpy as np
 import pytest
 
+from rlocs_core.cli.main import main
 from rlocs_core.errors import InputError, RecipeError
 from rlocs_core.io.images import read_image
 from rlocs_core.io.sessions import read_session, read_trajectories
@@ -170,3 +171,17 @@ def test_the_learned_steps_components_are_validated_by_their_plugins():
                     ["localization.escalation.learned.local_feature.params.max_keypoints=-1"])
     with pytest.raises(RecipeError, match="needs both `local_feature` and `matcher`"):
         load_recipe(DEFAULT_RECIPE, ["localization.escalation.learned.matcher=null"])
+
+
+def test_the_cli_prints_the_skip_as_one_warning_line(small_scene, small_map, tmp_path,
+                                                     no_weights, capsys):
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")  # the suite ignores this warning elsewhere
+        assert main(["--quiet", "localize", "--map", str(small_map), "--query",
+                     str(small_scene / "query_day"), "--out", str(tmp_path / "out")]) == 0
+    lines = capsys.readouterr().err.splitlines()
+    assert [line for line in lines if SKIPPED in line] == [
+        line for line in lines if line.startswith(f"rlocs: warning: {SKIPPED}: weights file "
+                                                  "aliked-n16.pth not found")]
+    assert len([line for line in lines if SKIPPED in line]) == 1
+    assert not any("warnings.warn" in line for line in lines)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
@@ -435,6 +436,13 @@ def _default_evaluation_kind(argv: list[str]) -> list[str]:
     return argv
 
 
+def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                  file: Any = None, line: str | None = None) -> None:
+    """A warning as the CLI's errors are printed, one line for the user: the source line
+    that raised it means nothing to them (``warnings.showwarning``'s signature)."""
+    print(f"rlocs: warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (2 for an error the user can fix)."""
     parser = build_parser()
@@ -442,7 +450,9 @@ def main(argv: list[str] | None = None) -> int:
         list(sys.argv[1:] if argv is None else argv)))
     _merge_recipe_arguments(parser, args)
     try:
-        status = args.handler(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            status = args.handler(args)
     except RlocsError as error:
         print(f"rlocs: error: {error}", file=sys.stderr)
         return 2
