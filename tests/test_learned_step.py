@@ -115,7 +115,7 @@ def test_weights_missing_at_localization_skip_the_step_too(learned_small_map, no
     assert localizer.learned is None
 
 
-def test_the_warning_is_given_once_per_process(learned_small_map, no_weights):
+def test_repeated_localizers_give_the_warning_once(learned_small_map, no_weights):
     recipe = load_recipe(DEFAULT_RECIPE, LEARNED_CPU)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("default")
