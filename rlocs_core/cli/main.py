@@ -439,8 +439,10 @@ def _default_evaluation_kind(argv: list[str]) -> list[str]:
 def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
                   file: Any = None, line: str | None = None) -> None:
     """A warning as the CLI's errors are printed, one line for the user: the source line
-    that raised it means nothing to them (``warnings.showwarning``'s signature)."""
-    print(f"rlocs: warning: {message}", file=sys.stderr if file is None else file)
+    that raised it means nothing to them (``warnings.showwarning``'s signature). A category
+    of its own (``DamagedCacheWarning``, ...) is named: scripts look for it."""
+    kind = "" if category is UserWarning else f"{category.__name__}: "
+    print(f"rlocs: warning: {kind}{message}", file=sys.stderr if file is None else file)
 
 
 def main(argv: list[str] | None = None) -> int:
