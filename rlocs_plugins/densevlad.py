@@ -17,6 +17,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from rlocs_core.errors import InputError
+from rlocs_core.execution.substeps import substep
 from rlocs_core.interfaces import GlobalDescriptor
 from rlocs_plugins.image_ops import l2_normalise, root_sift, to_grey
 
@@ -130,23 +131,36 @@ class DenseVLAD(GlobalDescriptor):
     def describe(self, image: np.ndarray) -> np.ndarray:
         if self._centroids is None:
             raise RuntimeError("densevlad: describe() needs a codebook: call fit() or load_state()")
-        return self._vlad(self.dense_descriptors(image))
+        with substep("dense-sift"):
+            descriptors = self.dense_descriptors(image)
+        return self._vlad(descriptors)
 
     def _vlad(self, descriptors: np.ndarray) -> np.ndarray:
         """VLAD of (N, 128) RootSIFT against the codebook: intra-, power-, L2-normalised."""
         k = len(self._centroids)
         vlad = np.zeros((k, 128), np.float32)
         if len(descriptors):
-            similarity = descriptors @ self._centroids.T
-            distances = (self._centroids**2).sum(1)[None] - 2.0 * similarity
-            assignment = distances.argmin(axis=1)
-            one_hot = np.zeros((len(descriptors), k), np.float32)
-            one_hot[np.arange(len(descriptors)), assignment] = 1.0
-            counts = one_hot.sum(axis=0)
-            vlad = one_hot.T @ descriptors - counts[:, None] * self._centroids
+            with substep("assign"):
+                similarity = descriptors @ self._centroids.T
+                distances = (self._centroids**2).sum(1)[None] - 2.0 * similarity
+                assignment = distances.argmin(axis=1)
+            with substep("aggregate"):
+                vlad = self._residual_sums(descriptors, assignment)
         vlad = l2_normalise(vlad)  # intra-normalisation against bursty clusters
         vlad = np.sign(vlad) * np.abs(vlad) ** self.params.power
         return l2_normalise(vlad.reshape(-1))
+
+    def _residual_sums(self, descriptors: np.ndarray, assignment: np.ndarray) -> np.ndarray:
+        """Per cluster, the sum of its descriptors' residuals to the centroid."""
+        from scipy.sparse import csr_matrix
+
+        k = len(self._centroids)
+        # A sparse one-hot product adds each row once; a dense (K, N) one-hot through BLAS
+        # does K times the work and, on a busy 2-core machine, its threads can take 0.3 s.
+        members = csr_matrix((np.ones(len(assignment), np.float32),
+                              (assignment, np.arange(len(assignment)))), shape=(k, len(assignment)))
+        counts = np.bincount(assignment, minlength=k).astype(np.float32)
+        return np.asarray(members @ descriptors, np.float32) - counts[:, None] * self._centroids
 
 
 class DescriptorReservoir:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from rlocs_core.execution.substeps import substep
 from rlocs_core.features import Features, Matches, nearest_l2, nearest_l2_index
 from rlocs_core.interfaces import Matcher
 
@@ -31,7 +32,8 @@ class MutualNearestNeighbourMatcher(Matcher):
         if a.dimension != b.dimension:
             raise ValueError(f"descriptor sizes differ: {a.dimension} vs {b.dimension}")
         k = min(2, len(b))
-        distances, nearest = nearest_l2(a.descriptors, b.descriptors, k)
+        with substep("search"):
+            distances, nearest = nearest_l2(a.descriptors, b.descriptors, k)
         d1 = distances[:, 0]
         keep = np.ones(len(a), dtype=bool)
         score = np.ones(len(a), dtype=np.float32)
@@ -48,7 +50,8 @@ class MutualNearestNeighbourMatcher(Matcher):
             # The reverse search only for the columns that were chosen: far fewer than all,
             # and a row-wise argmax, which is several times faster than a column-wise one.
             unique_columns, position = np.unique(columns, return_inverse=True)
-            reverse = nearest_l2_index(b.descriptors[unique_columns], a.descriptors)
+            with substep("reverse-search"):
+                reverse = nearest_l2_index(b.descriptors[unique_columns], a.descriptors)
             mutual = reverse[position] == rows
             rows, columns = rows[mutual], columns[mutual]
         indices = np.stack([rows, columns], axis=1).astype(np.int64)

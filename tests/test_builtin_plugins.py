@@ -82,6 +82,17 @@ def test_densevlad_retrieves_the_overlapping_view():
     assert similarity.argmax() == 0
 
 
+def test_densevlad_residual_sums_equal_a_dense_one_hot_product():
+    descriptor = DenseVLAD(DenseVladParams(clusters=8))
+    descriptor.fit(iter([textured_image(1)]))
+    rows = descriptor.dense_descriptors(textured_image(2))
+    centroids = descriptor.state()["centroids"]
+    assignment = np.linalg.norm(rows[:, None] - centroids[None], axis=2).argmin(axis=1)
+    one_hot = np.eye(len(centroids), dtype=np.float64)[assignment]
+    expected = one_hot.T @ rows - one_hot.sum(axis=0)[:, None] * centroids
+    np.testing.assert_allclose(descriptor._residual_sums(rows, assignment), expected, atol=1e-4)
+
+
 def test_densevlad_refuses_a_codebook_of_another_size():
     descriptor = DenseVLAD(DenseVladParams(clusters=8))
     descriptor.fit(iter([textured_image(1)]))

@@ -8,6 +8,7 @@ from functools import cached_property
 import numpy as np
 
 from rlocs_core.config.settings import SearchSettings
+from rlocs_core.execution.substeps import substep
 from rlocs_core.features import Features
 from rlocs_core.geometry import Pose
 from rlocs_core.interfaces import Matcher, ObservationFilter, PoseSolver
@@ -68,16 +69,26 @@ class CandidateMatcher:
             features, ids = features.subset(keep), ids[keep]
         return features, ids
 
+    def match_all(self, query: Query, candidates: list[Candidate],
+                  filters: list[ObservationFilter]) -> None:
+        """``match`` for each candidate."""
+        for candidate in candidates:
+            self.match(query, candidate, filters)
+
     def match(self, query: Query, candidate: Candidate,
               filters: list[ObservationFilter]) -> None:
         """Fill the candidate's 2D-3D correspondences (after the pose-free filters)."""
-        features, ids = self._target(candidate.name)
-        matches = self.matcher.match(query.features, features)
-        points = ids[matches.indices[:, 1]]
-        triangulated = points >= 0
-        found = Correspondences(matches.indices[triangulated, 0].astype(np.int64),
-                                points[triangulated].astype(np.int64))
-        kept = filter_matches(filters, query, found, self.map, pose=None)
+        with substep(f"candidate-{candidate.rank}"):
+            with substep("target"):
+                features, ids = self._target(candidate.name)
+            with substep("match"):
+                matches = self.matcher.match(query.features, features)
+            points = ids[matches.indices[:, 1]]
+            triangulated = points >= 0
+            found = Correspondences(matches.indices[triangulated, 0].astype(np.int64),
+                                    points[triangulated].astype(np.int64))
+            with substep("filters"):
+                kept = filter_matches(filters, query, found, self.map, pose=None)
         candidate.num_matches = len(found)
         candidate.num_semantic_rejected = len(found) - len(kept)
         candidate.correspondences = kept
@@ -89,8 +100,9 @@ def solve(solver: PoseSolver, query: Query, matches: Correspondences,
     pose is no pose (``finite_pose``)."""
     if len(matches) == 0:
         return None
-    estimate = solver.solve(query.points2d(matches.keypoints), scene_map.points3d[matches.points],
-                            query.camera)
+    with substep("pnp"):
+        estimate = solver.solve(query.points2d(matches.keypoints),
+                                scene_map.points3d[matches.points], query.camera)
     if estimate is None or finite_pose(estimate.cam_from_world, solver) is None:
         return None
     return PoseFit(estimate.cam_from_world, matches, estimate.inlier_mask)
@@ -112,5 +124,6 @@ def solve_candidates(candidates: list[Candidate], solver: PoseSolver, query: Que
                      scene_map: SceneMap, min_inliers: int) -> None:
     """FM-PnP: one pose per candidate; it is verified with at least ``min_inliers``."""
     for candidate in candidates:
-        candidate.fit = solve(solver, query, candidate.correspondences, scene_map)
+        with substep(f"candidate-{candidate.rank}"):
+            candidate.fit = solve(solver, query, candidate.correspondences, scene_map)
         candidate.verified = candidate.num_inliers >= min_inliers

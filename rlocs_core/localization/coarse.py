@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from rlocs_core.config.settings import CoarseSettings
+from rlocs_core.execution.substeps import substep
 from rlocs_core.interfaces import PoseSolver
 from rlocs_core.localization.candidates import solve, solve_candidates
 from rlocs_core.localization.clustering import cluster_candidates, rerank
@@ -32,8 +33,9 @@ def coarse_pose(query: Query, candidates: list[Candidate], settings: CoarseSetti
         fit = solve(solver, query, pooled, scene_map)
         return CoarseOutcome(fit, None if fit else Failure.NO_POSE)
     solve_candidates(candidates, solver, query, scene_map, settings.min_candidate_inliers)
-    winner = cluster_candidates(candidates, settings.clustering)
-    reranked = [c.name for c in rerank(candidates)] if settings.rerank else []
+    with substep("clustering"):
+        winner = cluster_candidates(candidates, settings.clustering)
+        reranked = [c.name for c in rerank(candidates)] if settings.rerank else []
     if not any(c.verified for c in candidates):
         return CoarseOutcome(None, Failure.NO_CANDIDATE_POSE, reranked=reranked)
     if winner is None:

@@ -125,8 +125,7 @@ class Escalation:
         held = {c.name for c in candidates}
         found = self.retriever.retrieve(descriptor, self.settings.more_candidates.top_k)
         new = [c for c in found if c.name not in held]
-        for candidate in new:
-            self.candidate_matcher.match(query, candidate, self.components.observation_filters)
+        self.candidate_matcher.match_all(query, new, self.components.observation_filters)
         return candidates + new
 
     def _grow(self, query: Query, candidates: list[Candidate]) -> PoseFit | None:

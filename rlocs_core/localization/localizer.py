@@ -13,6 +13,7 @@ import numpy as np
 
 from rlocs_core.config.recipe import Recipe
 from rlocs_core.errors import InputError
+from rlocs_core.execution.substeps import substep
 from rlocs_core.execution.tasks import PluginBlueprint
 from rlocs_core.geometry import Camera
 from rlocs_core.interfaces import LocalFeature
@@ -138,7 +139,8 @@ class Localizer:
     def localize_file(self, image: SessionImage) -> QueryResult:
         """Localize an image on disk; ``seconds`` covers reading the file too."""
         start = time.perf_counter()
-        pixels = read_image(image.path)
+        with substep("read"):
+            pixels = read_image(image.path)
         check_image_size(pixels, image.camera, image.path)  # the message names the file
         read_seconds = time.perf_counter() - start
         result = self.localize(image.name, pixels, image.camera)
@@ -158,7 +160,8 @@ class Localizer:
 
         def timed(stage: str, step: Callable[[], T]) -> T:
             clock = time.perf_counter()
-            value = step()
+            with substep(stage):
+                value = step()
             seconds[stage] = seconds.get(stage, 0.0) + time.perf_counter() - clock
             return value
 
@@ -169,9 +172,8 @@ class Localizer:
                                .describe_named(name, pixels))
         candidates = timed("retrieval", lambda: self.retriever.retrieve(
             descriptor, self.settings.retrieval_top_k))
-        for candidate in candidates:
-            timed("matching", lambda c=candidate: self.candidate_matcher.match(
-                query, c, self.components.observation_filters))
+        timed("matching", lambda: self.candidate_matcher.match_all(
+            query, candidates, self.components.observation_filters))
         coarse = timed("pose", lambda: coarse_pose(query, candidates, self.settings.coarse,
                                                    self.components.pose_solver, self.map))
         if coarse.fit is None:
