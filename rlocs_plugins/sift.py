@@ -10,8 +10,10 @@ import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from rlocs_core.execution.substeps import substep
 from rlocs_core.features import Features
 from rlocs_core.interfaces import LocalFeature
+from rlocs_core.io.images import resize_to_max_size
 from rlocs_plugins.image_ops import l2_normalise, root_sift, to_grey
 
 # OpenCV puts the centre of the top-left pixel at (0, 0); COLMAP and rlocs at (0.5, 0.5).
@@ -24,6 +26,11 @@ class SiftParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     max_keypoints: int = Field(8192, ge=1, description="keep the strongest N responses")
+    max_size: int | None = Field(
+        None, ge=16, description="detect on the image downscaled so that its longer side is "
+        "at most this (keypoints in the original's pixels); null: at full size. OpenCV "
+        "doubles the image for its first octave, so the cost grows with the square of this",
+    )
     root_sift: bool = Field(True, description="RootSIFT descriptors instead of L2-normalised SIFT")
     contrast_threshold: float = Field(0.04, gt=0.0, description="OpenCV contrastThreshold")
     edge_threshold: float = Field(10.0, gt=0.0, description="OpenCV edgeThreshold")
@@ -63,22 +70,29 @@ class OpenCVSift(LocalFeature):
         )
 
     def extract(self, image: np.ndarray) -> Features:
-        grey = to_grey(image)
+        with substep("grey+resize"):
+            grey, scale = resize_to_max_size(to_grey(image), self.params.max_size)
         if self.params.clahe:
             # A CLAHE object keeps working buffers between calls, so one shared by the
             # threads of `execution.workers` would mix their images: each call makes its own
             # (microseconds; the equalisation itself costs milliseconds).
             tiles = (self.params.clahe_tile_grid, self.params.clahe_tile_grid)
-            grey = cv2.createCLAHE(self.params.clahe_clip_limit, tiles).apply(grey)
-        keypoints, descriptors = self._sift.detectAndCompute(grey, None)
+            with substep("clahe"):
+                grey = cv2.createCLAHE(self.params.clahe_clip_limit, tiles).apply(grey)
+        # OpenCV builds the pyramid, detects and describes in one call: one step here.
+        with substep("pyramid+detect+describe"):
+            keypoints, descriptors = self._sift.detectAndCompute(grey, None)
         if not keypoints:
             return Features(
                 np.zeros((0, 2), np.float32), np.zeros((0,), np.float32),
                 np.zeros((0, 128), np.float32),
             )
-        scores = np.array([k.response for k in keypoints], dtype=np.float32)
-        # nfeatures already caps the count; sorting makes the order independent of OpenCV's.
-        order = np.argsort(-scores, kind="stable")[: self.params.max_keypoints]
-        points = np.array([k.pt for k in keypoints], dtype=np.float32) + OPENCV_TO_COLMAP_PIXEL
-        descriptors = root_sift(descriptors) if self.params.root_sift else l2_normalise(descriptors)
-        return Features(points[order], scores[order], descriptors[order])
+        with substep("normalise"):
+            scores = np.array([k.response for k in keypoints], dtype=np.float32)
+            # nfeatures already caps the count; sorting makes the order independent of OpenCV's.
+            order = np.argsort(-scores, kind="stable")[: self.params.max_keypoints]
+            points = ((np.array([k.pt for k in keypoints], np.float32) + OPENCV_TO_COLMAP_PIXEL)
+                      / scale.astype(np.float32))
+            descriptors = (root_sift(descriptors) if self.params.root_sift
+                           else l2_normalise(descriptors))
+            return Features(points[order], scores[order], descriptors[order])

@@ -30,6 +30,22 @@ def test_sift_respects_max_keypoints_and_sorts_by_score():
     assert np.all(np.diff(features.scores) <= 0)
 
 
+def test_sift_max_size_detects_on_the_downscaled_image_in_original_pixels():
+    """A 2x enlarged image with ``max_size`` at the original size is detected as the
+    original was: the same keypoints, at twice the coordinates (COLMAP convention)."""
+    small = textured_image(3, 240, 320)
+    large = cv2.resize(small, (640, 480), interpolation=cv2.INTER_CUBIC)
+    params = {"max_keypoints": 300}
+    reference = OpenCVSift(SiftParams(**params)).extract(small)
+    resized = OpenCVSift(SiftParams(**params, max_size=320)).extract(large)
+    nearest = np.linalg.norm(resized.keypoints[:, None] - 2.0 * reference.keypoints[None], axis=2)
+    assert np.median(nearest.min(axis=1)) < 1.0
+    assert resized.keypoints[:, 0].max() > 320  # in the enlarged image's pixels
+    unscaled = OpenCVSift(SiftParams(**params, max_size=640)).extract(large)
+    full = OpenCVSift(SiftParams(**params)).extract(large)
+    np.testing.assert_array_equal(unscaled.keypoints, full.keypoints)
+
+
 def test_rootsift_descriptors_are_unit_norm_and_non_negative():
     features = OpenCVSift().extract(textured_image())
     np.testing.assert_allclose(np.linalg.norm(features.descriptors, axis=1), 1.0, atol=1e-5)

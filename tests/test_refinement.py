@@ -307,6 +307,19 @@ def test_max_iterations_caps_the_loop():
     assert outcome.fit.num_inliers > 300
 
 
+@pytest.mark.parametrize("bounds, iterates", [((1.0, 10.0), False), ((1e-9, 1e-9), True)],
+                         ids=["certain", "not-certain"])
+def test_a_certain_coarse_pose_is_kept_without_iterating(bounds, iterates):
+    query, scene_map, truth = constructed()
+    start = solve(solver(), query, truth, scene_map)
+    settings = RefinementSettings(enabled=True, certain={"position_m": bounds[0],
+                                                         "rotation_deg": bounds[1]})
+    outcome = Refiner(scene_map, settings, [], solver(), 12).refine(query, start)
+    assert bool(outcome.iterations) == iterates
+    if not iterates:
+        assert outcome.fit is start and outcome.uncertainty == outcome.start_uncertainty
+
+
 def test_filters_select_points_and_matches_inside_the_loop():
     """Half the points' cones face away from the query: they are not even matched; the
     reprojection filter drops keypoints moved 30 px off."""

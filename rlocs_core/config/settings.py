@@ -110,6 +110,13 @@ class CoarseSettings(StrictModel):
         return self
 
 
+class CertainSettings(StrictModel):
+    """A pose whose Monte-Carlo spread is within both bounds is certain already."""
+
+    position_m: PositiveFloat
+    rotation_deg: PositiveFloat
+
+
 class RefinementSettings(StrictModel):
     """Module IV: iterative optimisation with observation constraints."""
 
@@ -129,6 +136,10 @@ class RefinementSettings(StrictModel):
     position_scale_m: PositiveFloat = 0.05
     rotation_scale_deg: PositiveFloat = 0.5
     seed: int = 0
+    certain: CertainSettings | None = Field(
+        None, description="keep a coarse pose whose Monte-Carlo spread is already within "
+        "these bounds as it is, with no iteration (null: always iterate, as the paper)"
+    )
 
     @field_validator("subset_fractions")
     @classmethod

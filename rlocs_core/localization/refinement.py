@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rlocs_core.config.settings import RefinementSettings
+from rlocs_core.execution.substeps import substep
 from rlocs_core.features import Features
 from rlocs_core.geometry import Pose
 from rlocs_core.interfaces import ObservationFilter, PoseSolver
@@ -52,13 +53,18 @@ class Refiner:
         self.part_of = scene_map.parts_at(self.source_image, self.source_keypoint)
 
     def refine(self, query: Query, start: PoseFit) -> RefinementOutcome:
-        start_uncertainty = self.uncertainty(query, start)
+        with substep("start"):
+            start_uncertainty = self.uncertainty(query, start)
         best, best_uncertainty, iterations = start, start_uncertainty, []
+        if self._certain(start_uncertainty):
+            return RefinementOutcome(start, start_uncertainty, start_uncertainty, iterations)
         for index in range(1, self.settings.max_iterations + 1):
             clock = time.perf_counter()
-            fit, selected, matched, filtered = self._iterate(query, best.cam_from_world, index)
-            usable = fit is not None and fit.num_inliers >= self.min_inliers
-            uncertainty = self.uncertainty(query, fit) if usable else None
+            with substep(f"iteration-{index}"):
+                fit, selected, matched, filtered = self._iterate(query, best.cam_from_world,
+                                                                 index)
+                usable = fit is not None and fit.num_inliers >= self.min_inliers
+                uncertainty = self.uncertainty(query, fit) if usable else None
             accepted = uncertainty is not None and uncertainty.score < best_uncertainty.score
             iterations.append(Iteration(index, selected, matched, filtered,
                                         fit.num_inliers if fit else 0, uncertainty, accepted,
@@ -68,12 +74,21 @@ class Refiner:
             best, best_uncertainty = fit, uncertainty
         return RefinementOutcome(best, start_uncertainty, best_uncertainty, iterations)
 
+    def _certain(self, uncertainty: Uncertainty) -> bool:
+        """Whether the spread is within ``certain``: on such a pose an iteration moves it by
+        less than a millimetre (docs/benchmarks.md, "Query profile"), at the cost of a KNN,
+        a PnP and a Monte-Carlo run."""
+        bounds = self.settings.certain
+        return bounds is not None and (uncertainty.position_m <= bounds.position_m
+                                       and uncertainty.rotation_deg <= bounds.rotation_deg)
+
     def uncertainty(self, query: Query, fit: PoseFit) -> Uncertainty:
         """The Monte-Carlo spread of sub-poses around ``fit``'s pose."""
         # The same seed for every pose: the spreads compared differ by the poses and their
         # matches, not by which random subsets happened to be drawn.
         rng = np.random.default_rng(self.settings.seed)
-        return pose_uncertainty(fit, query, self.solver, self.map, self.settings, rng)
+        with substep("monte-carlo"):
+            return pose_uncertainty(fit, query, self.solver, self.map, self.settings, rng)
 
     def guided_fit(self, query: Query, pose: Pose, index: int) -> PoseFit | None:
         """One pass of Module IV from ``pose`` (pass ``index`` of the filters): the
@@ -83,13 +98,17 @@ class Refiner:
     def _iterate(self, query: Query, pose: Pose,
                  index: int) -> tuple[PoseFit | None, int, int, int]:
         """One pass: (fit, points selected, KNN matches, matches after filters)."""
-        visible = np.flatnonzero(in_view(query, pose, self.map.points3d))
-        selected = select_points(self.filters, query, visible, self.map, pose, index)
+        with substep("in-view"):
+            visible = np.flatnonzero(in_view(query, pose, self.map.points3d))
+        with substep("point-filters"):
+            selected = select_points(self.filters, query, visible, self.map, pose, index)
         chosen = np.zeros(len(self.map.points3d), bool)
         chosen[selected] = True
         rows = np.flatnonzero(chosen[self.point_of])
-        matches = self._match(query, pose, rows)
-        kept = filter_matches(self.filters, query, matches, self.map, pose, index)
+        with substep("knn"):
+            matches = self._match(query, pose, rows)
+        with substep("match-filters"):
+            kept = filter_matches(self.filters, query, matches, self.map, pose, index)
         return solve(self.solver, query, kept, self.map), len(selected), len(matches), len(kept)
 
     def _match(self, query: Query, pose: Pose, rows: np.ndarray) -> Correspondences:
