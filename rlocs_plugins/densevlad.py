@@ -16,10 +16,10 @@ import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from rlocs_core.errors import InputError
 from rlocs_core.execution.substeps import substep
 from rlocs_core.interfaces import GlobalDescriptor
-from rlocs_plugins.image_ops import l2_normalise, root_sift, to_grey
+from rlocs_plugins.image_ops import root_sift, to_grey
+from rlocs_plugins.vlad_codebook import DescriptorReservoir, VladCodebook
 
 # OpenCV's SIFT descriptor spans 4 cells of 1.5 * KeyPoint.size pixels each (octave 0).
 SIFT_DESCRIPTOR_WIDTH_PER_SIZE = 6.0
@@ -55,7 +55,8 @@ class DenseVLAD(GlobalDescriptor):
     def __init__(self, params: DenseVladParams | None = None) -> None:
         super().__init__(params)
         self._sift = cv2.SIFT_create()
-        self._centroids: np.ndarray | None = None
+        self._codebook = VladCodebook(self.name, self.params.clusters, self.params.power,
+                                      self.params.seed)
 
     def dense_sift(self, image: np.ndarray) -> np.ndarray:
         """(N, 128) uint8 SIFT on the dense grid: OpenCV's values are whole numbers 0..255,
@@ -85,7 +86,7 @@ class DenseVLAD(GlobalDescriptor):
         reservoir = DescriptorReservoir(self.params.max_fit_descriptors, self.params.seed)
         for image in images:
             reservoir.add(self.dense_descriptors(image))
-        self._fit_codebook(reservoir)
+        self._codebook.fit(reservoir)
 
     def fit_describe(self, images: Iterable[tuple[str, np.ndarray]]) -> dict[str, np.ndarray]:
         """Codebook and descriptors from one dense-SIFT pass over the mapping images: each
@@ -97,108 +98,19 @@ class DenseVLAD(GlobalDescriptor):
                 sift = self.dense_sift(image)
                 reservoir.add(root_sift(sift))
                 store.put(name, sift)
-            self._fit_codebook(reservoir)
-            return {name: self._vlad(root_sift(sift)) for name, sift in store.items()}
-
-    def _fit_codebook(self, reservoir: DescriptorReservoir) -> None:
-        # scikit-learn takes a second to import: only a map build that fits pays for it
-        from sklearn.cluster import MiniBatchKMeans
-
-        if reservoir.seen < self.params.clusters:
-            raise InputError(
-                f"densevlad: {reservoir.seen} dense descriptors from the mapping images are "
-                f"too few for {self.params.clusters} clusters; lower global_descriptor.params."
-                "clusters or add mapping images"
-            )
-        kmeans = MiniBatchKMeans(
-            n_clusters=self.params.clusters, random_state=self.params.seed, n_init=3,
-            batch_size=4096,
-        ).fit(reservoir.sample())
-        self._centroids = kmeans.cluster_centers_.astype(np.float32)
+            self._codebook.fit(reservoir)
+            return {name: self._codebook.vlad(root_sift(sift)) for name, sift in store.items()}
 
     def state(self) -> dict[str, np.ndarray]:
-        return {} if self._centroids is None else {"centroids": self._centroids}
+        return self._codebook.state()
 
     def load_state(self, state: dict[str, np.ndarray]) -> None:
-        centroids = state.get("centroids")
-        if centroids is None or centroids.shape != (self.params.clusters, 128):
-            raise InputError(
-                f"densevlad: the map's codebook does not fit params.clusters="
-                f"{self.params.clusters}; rebuild the map with this recipe"
-            )
-        self._centroids = centroids.astype(np.float32)
+        self._codebook.load_state(state, dimension=128)
 
     def describe(self, image: np.ndarray) -> np.ndarray:
-        if self._centroids is None:
-            raise RuntimeError("densevlad: describe() needs a codebook: call fit() or load_state()")
         with substep("dense-sift"):
             descriptors = self.dense_descriptors(image)
-        return self._vlad(descriptors)
-
-    def _vlad(self, descriptors: np.ndarray) -> np.ndarray:
-        """VLAD of (N, 128) RootSIFT against the codebook: intra-, power-, L2-normalised."""
-        k = len(self._centroids)
-        vlad = np.zeros((k, 128), np.float32)
-        if len(descriptors):
-            with substep("assign"):
-                similarity = descriptors @ self._centroids.T
-                distances = (self._centroids**2).sum(1)[None] - 2.0 * similarity
-                assignment = distances.argmin(axis=1)
-            with substep("aggregate"):
-                vlad = self._residual_sums(descriptors, assignment)
-        vlad = l2_normalise(vlad)  # intra-normalisation against bursty clusters
-        vlad = np.sign(vlad) * np.abs(vlad) ** self.params.power
-        return l2_normalise(vlad.reshape(-1))
-
-    def _residual_sums(self, descriptors: np.ndarray, assignment: np.ndarray) -> np.ndarray:
-        """Per cluster, the sum of its descriptors' residuals to the centroid."""
-        from scipy.sparse import csr_matrix
-
-        k = len(self._centroids)
-        # A sparse one-hot product adds each row once; a dense (K, N) one-hot through BLAS
-        # does K times the work and, on a busy 2-core machine, its threads can take 0.3 s.
-        members = csr_matrix((np.ones(len(assignment), np.float32),
-                              (assignment, np.arange(len(assignment)))), shape=(k, len(assignment)))
-        counts = np.bincount(assignment, minlength=k).astype(np.float32)
-        return np.asarray(members @ descriptors, np.float32) - counts[:, None] * self._centroids
-
-
-class DescriptorReservoir:
-    """A uniform random sample of at most ``capacity`` of the rows added, in bounded memory
-    (Vitter's algorithm R, seeded). While fewer rows than ``capacity`` came, it holds them
-    all, in order."""
-
-    def __init__(self, capacity: int, seed: int) -> None:
-        self.capacity = capacity
-        self.seen = 0
-        self._rng = np.random.default_rng(seed)
-        self._chunks: list[np.ndarray] = []
-        self._full: np.ndarray | None = None
-
-    def add(self, rows: np.ndarray) -> None:
-        if self._full is None:
-            take = min(self.capacity - self.seen, len(rows))
-            self._chunks.append(rows[:take].copy())
-            self.seen += take
-            rows = rows[take:]
-            if self.seen == self.capacity:
-                self._full, self._chunks = np.concatenate(self._chunks), []
-        if len(rows) == 0:
-            return
-        # Row t (0-based over all rows seen) replaces a random slot with probability cap/(t+1).
-        slots = self._rng.integers(0, self.seen + np.arange(1, len(rows) + 1))
-        chosen = np.flatnonzero(slots < self.capacity)
-        # Of several rows drawing one slot the last wins, as in the sequential algorithm.
-        _, last = np.unique(slots[chosen][::-1], return_index=True)
-        winners = chosen[::-1][last]
-        self._full[slots[winners]] = rows[winners]
-        self.seen += len(rows)
-
-    def sample(self) -> np.ndarray:
-        """The (min(seen, capacity), D) rows held."""
-        if self._full is not None:
-            return self._full
-        return np.concatenate(self._chunks) if self._chunks else np.zeros((0, 128), np.float32)
+        return self._codebook.vlad(descriptors)
 
 
 class SiftStore:

@@ -12,6 +12,7 @@ from rlocs_plugins.mnn_matcher import MnnParams, MutualNearestNeighbourMatcher
 from rlocs_plugins.opencv_pnp import OpenCVPnPSolver
 from rlocs_plugins.pycolmap_pnp import PycolmapPoseSolver
 from rlocs_plugins.sift import OpenCVSift, SiftParams
+from rlocs_plugins.vlad_codebook import DescriptorReservoir, VladCodebook
 
 
 def test_sift_keypoints_are_in_colmap_pixel_convention():
@@ -98,15 +99,16 @@ def test_densevlad_retrieves_the_overlapping_view():
     assert similarity.argmax() == 0
 
 
-def test_densevlad_residual_sums_equal_a_dense_one_hot_product():
-    descriptor = DenseVLAD(DenseVladParams(clusters=8))
-    descriptor.fit(iter([textured_image(1)]))
-    rows = descriptor.dense_descriptors(textured_image(2))
-    centroids = descriptor.state()["centroids"]
-    assignment = np.linalg.norm(rows[:, None] - centroids[None], axis=2).argmin(axis=1)
-    one_hot = np.eye(len(centroids), dtype=np.float64)[assignment]
-    expected = one_hot.T @ rows - one_hot.sum(axis=0)[:, None] * centroids
-    np.testing.assert_allclose(descriptor._residual_sums(rows, assignment), expected, atol=1e-4)
+def test_vlad_residual_sums_equal_a_dense_one_hot_product():
+    rows = np.random.default_rng(0).random((500, 16), dtype=np.float32)
+    reservoir = DescriptorReservoir(1000, seed=0)
+    reservoir.add(rows)
+    codebook = VladCodebook("test", clusters=8, power=0.5, seed=0)
+    codebook.fit(reservoir)
+    assignment = np.linalg.norm(rows[:, None] - codebook.centroids[None], axis=2).argmin(axis=1)
+    one_hot = np.eye(8, dtype=np.float64)[assignment]
+    expected = one_hot.T @ rows - one_hot.sum(axis=0)[:, None] * codebook.centroids
+    np.testing.assert_allclose(codebook.residual_sums(rows, assignment), expected, atol=1e-4)
 
 
 def test_densevlad_refuses_a_codebook_of_another_size():

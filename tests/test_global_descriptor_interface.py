@@ -20,7 +20,8 @@ from rlocs_core.registry.discovery import Registry
 from rlocs_core.registry.recipes import load_recipe
 from rlocs_core.retrieval.pairs import ordered_descriptors
 from rlocs_core.testing.contracts import textured_image
-from rlocs_plugins.densevlad import DenseVLAD, DenseVladParams, DescriptorReservoir
+from rlocs_plugins.densevlad import DenseVLAD, DenseVladParams
+from rlocs_plugins.vlad_codebook import DescriptorReservoir
 
 from .conftest import DEFAULT_RECIPE
 
