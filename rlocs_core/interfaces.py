@@ -105,6 +105,12 @@ class GlobalDescriptor(Plugin):
     #: such a plugin overrides ``describe_named`` and cannot ``describe`` bare pixels, so its
     #: contract is ``rlocs_core.testing.check_named_global_descriptor``.
     describes_pixels: ClassVar[bool] = True
+    #: True for a descriptor aggregated from the image's local features (those of the
+    #: recipe's ``local_feature``, already extracted): the core then calls ``fit_features``
+    #: and ``describe_features`` instead of the pixel methods, so the query's image is
+    #: not read a second time. Its contract is
+    #: ``rlocs_core.testing.check_feature_global_descriptor``.
+    aggregates_local_features: ClassVar[bool] = False
 
     def fit(self, images: Iterable[np.ndarray]) -> None:
         """Learn state (codebooks, whitening) from mapping images. Stateless plugins skip it."""
@@ -145,6 +151,16 @@ class GlobalDescriptor(Plugin):
         descriptors looked up by name (precomputed elsewhere) override it instead.
         """
         return self.describe(image)
+
+    def fit_features(self, features: Iterable[Features]) -> None:
+        """Learn state from the mapping images' local features (``aggregates_local_features``
+        plugins that ``requires_fit``); consumed once."""
+        raise NotImplementedError(f"{type(self).__name__} does not aggregate local features")
+
+    def describe_features(self, features: Features) -> np.ndarray:
+        """(D,) float32, L2-normalised, from an image's local features
+        (``aggregates_local_features`` plugins)."""
+        raise NotImplementedError(f"{type(self).__name__} does not aggregate local features")
 
 
 class Segmenter(Plugin):

@@ -9,6 +9,7 @@ from rlocs_plugins.hybrid import HybridFeature, HybridMatcher
 from rlocs_plugins.kornia_features import Aliked, Disk
 from rlocs_plugins.label_images import LabelImages
 from rlocs_plugins.lightglue import LightGlueAliked
+from rlocs_plugins.local_vlad import LocalFeatureVLAD
 from rlocs_plugins.mnn_matcher import MutualNearestNeighbourMatcher
 from rlocs_plugins.netvlad import NetVLAD
 from rlocs_plugins.observation_filters import (
@@ -31,4 +32,4 @@ def rlocs_plugin_classes() -> list[type]:
             OpenCVPnPSolver, PrecomputedGlobalDescriptor, VisibilityConeFilter,
             SemanticConsistencyFilter, ReprojectionFilter, LabelImages,
             R2D2, SuperPoint, Aliked, Disk, LightGlueAliked, HybridFeature, HybridMatcher,
-            ESPNetv2, DeepLabEdgeTPU, ResNetGem, NetVLAD, BiSeNetV2Segmenter]
+            ESPNetv2, DeepLabEdgeTPU, ResNetGem, NetVLAD, BiSeNetV2Segmenter, LocalFeatureVLAD]

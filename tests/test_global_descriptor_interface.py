@@ -91,7 +91,7 @@ def test_an_old_style_plugin_is_fitted_then_described(small_scene, counted_reads
     session = read_session(small_scene / "mapping", require_poses=True)
     plugin = OldStyleDescriptor()
     assert not plugin.offers_fit_describe()
-    vectors = build._global_descriptors(session, plugin, Executor(1, False))
+    vectors = build._global_descriptors(session, plugin, Executor(1, False), {})
     n = len(session.images)
     assert plugin.fitted_on == n and plugin.described == n
     assert len(counted_reads) == 2 * n  # the old path reads each image twice
@@ -102,10 +102,11 @@ def test_a_one_pass_plugin_reads_each_image_once_and_agrees(small_scene, counted
     session = read_session(small_scene / "mapping", require_poses=True)
     one_pass = OnePassDescriptor()
     assert one_pass.offers_fit_describe()
-    vectors = build._global_descriptors(session, one_pass, Executor(1, False))
+    vectors = build._global_descriptors(session, one_pass, Executor(1, False), {})
     assert sorted(counted_reads) == sorted(image.name for image in session.images)
     counted_reads.clear()
-    expected = build._global_descriptors(session, OldStyleDescriptor(), Executor(1, False))
+    expected = build._global_descriptors(session, OldStyleDescriptor(), Executor(1, False),
+                                          {})
     np.testing.assert_array_equal(vectors, expected)
 
 

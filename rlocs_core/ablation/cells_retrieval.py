@@ -7,6 +7,7 @@ Easy / Medium / Hard columns.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ from rlocs_core.ablation.evaluator import OK, CellEvaluator, CellFailure, Outcom
 from rlocs_core.ablation.plan import Cell, Plan, mapping_part
 from rlocs_core.ablation.workspace import Workspace
 from rlocs_core.config.recipe import Recipe
+from rlocs_core.interfaces import GlobalDescriptor
 from rlocs_core.io.images import read_image
 from rlocs_core.registry.components import build_component
 from rlocs_core.registry.digests import json_digest
@@ -64,15 +66,29 @@ def _evaluate(recipe: Recipe, dataset: Path) -> dict[str, Any]:
     descriptor = build_component(recipe, "global_descriptor")
     database = (dataset / DATABASE).read_text().split()
     queries = [line.split() for line in (dataset / QUERIES).read_text().splitlines() if line]
-    if descriptor.requires_fit:  # fitted on the database, as a map's codebook is
-        descriptor.fit(read_image(dataset / IMAGES / name) for name in database)
-    database_vectors = np.stack([descriptor.describe_named(name, read_image(
+    describe = _describer(recipe, descriptor, [dataset / IMAGES / name for name in database])
+    database_vectors = np.stack([describe(name, read_image(
         dataset / IMAGES / name)) for name in database]).astype(np.float32)
-    query_vectors = np.stack([descriptor.describe_named(name, _crop(
+    query_vectors = np.stack([describe(name, _crop(
         read_image(dataset / IMAGES / name), box)) for name, *box in queries]).astype(np.float32)
     ranks = top_k(query_vectors, database_vectors, len(database))
     results = evaluate_revisited(list(ranks), ground_truth)
     return {protocol: result.to_json() for protocol, result in results.items()}
+
+
+def _describer(recipe: Recipe, descriptor: GlobalDescriptor,
+               database: list[Path]) -> Callable[[str, np.ndarray], np.ndarray]:
+    """``descriptor`` fitted on the database images (as a map's codebook is) where it needs
+    it, as a function of (name, image); one that aggregates local features describes the
+    recipe's ``local_feature`` of the image."""
+    if not descriptor.aggregates_local_features:
+        if descriptor.requires_fit:
+            descriptor.fit(read_image(path) for path in database)
+        return descriptor.describe_named
+    feature = build_component(recipe, "local_feature")
+    if descriptor.requires_fit:
+        descriptor.fit_features(feature.extract(read_image(path)) for path in database)
+    return lambda _, image: descriptor.describe_features(feature.extract(image))
 
 
 def _crop(image: np.ndarray, box: list[str]) -> np.ndarray:

@@ -168,8 +168,7 @@ class Localizer:
         feature = self.escalation.feature_for(pixels, steps, timed)
         query = self._query(name, pixels, camera, feature, timed)
         if descriptor is None:
-            descriptor = timed("retrieval", lambda: self.components.global_descriptor
-                               .describe_named(name, pixels))
+            descriptor = timed("retrieval", lambda: self._describe(query, pixels))
         candidates = timed("retrieval", lambda: self.retriever.retrieve(
             descriptor, self.settings.retrieval_top_k))
         timed("matching", lambda: self.candidate_matcher.match_all(
@@ -186,6 +185,14 @@ class Localizer:
         if result.cam_from_world is None and self.learned is not None:
             result = self._learned_attempt(result, pixels, camera, descriptor)
         return result
+
+    def _describe(self, query: Query, pixels: np.ndarray) -> np.ndarray:
+        """The query's global descriptor: from its local features where the plugin
+        aggregates them, else from its pixels."""
+        descriptor = self.components.global_descriptor
+        if descriptor.aggregates_local_features:
+            return descriptor.describe_features(query.features)
+        return descriptor.describe_named(query.name, pixels)
 
     def _learned_attempt(self, first: QueryResult, pixels: np.ndarray, camera: Camera,
                          descriptor: np.ndarray) -> QueryResult:

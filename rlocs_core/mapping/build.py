@@ -80,7 +80,8 @@ def build_map(
     with _stage(seconds, "extraction"):
         features = _local_features(recipe, session, components, cache_root, executor)
     with _stage(seconds, "global_descriptors"):
-        global_descriptors = _global_descriptors(session, components.global_descriptor, executor)
+        global_descriptors = _global_descriptors(session, components.global_descriptor, executor,
+                                                 features)
     shared = _SharedInputs(session, global_descriptors, components.global_descriptor.state(),
                            _image_pairs(recipe, session, global_descriptors), executor, registry)
     scene_map = _map_part(recipe, components, features, shared, seconds)
@@ -172,11 +173,18 @@ def _stage(seconds: dict[str, float], name: str) -> Iterator[None]:
 
 
 def _global_descriptors(
-    session: Session, descriptor: GlobalDescriptor, executor: Executor
+    session: Session, descriptor: GlobalDescriptor, executor: Executor,
+    features: dict[str, Features],
 ) -> np.ndarray:
-    """(N, D) float32 in session order. A plugin offering ``fit_describe`` is fitted and
+    """(N, D) float32 in session order. A plugin aggregating local features is fitted on
+    and describes the mapping ``features``; one offering ``fit_describe`` is fitted and
     describes in one read of each image; others are fitted with ``fit`` (when they
     ``requires_fit``), then described: each image read twice."""
+    if descriptor.aggregates_local_features:
+        ordered = [features[image.name] for image in session.images]
+        if descriptor.requires_fit:
+            descriptor.fit_features(iter(ordered))
+        return np.stack([descriptor.describe_features(f) for f in ordered]).astype(np.float32)
     if descriptor.offers_fit_describe():
         # Read in order by one thread: a pool would buffer decoded images ahead of the plugin.
         named = Executor(1, executor.show_progress).map(

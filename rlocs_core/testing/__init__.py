@@ -11,6 +11,7 @@ declares, or says why it cannot run the generic contract. A broken contract rais
 from rlocs_core.testing.contracts import (
     ContractError,
     ContractWarning,
+    check_feature_global_descriptor,
     check_global_descriptor,
     check_local_feature,
     check_matcher,
@@ -27,6 +28,7 @@ from rlocs_core.testing.contracts import (
 __all__ = [
     "ContractError",
     "ContractWarning",
+    "check_feature_global_descriptor",
     "check_global_descriptor",
     "check_local_feature",
     "check_matcher",

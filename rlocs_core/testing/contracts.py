@@ -160,6 +160,30 @@ def check_global_descriptor(plugin: GlobalDescriptor) -> None:
                        "a fresh instance with the saved state must describe alike", atol=1e-5)
 
 
+def check_feature_global_descriptor(plugin: GlobalDescriptor,
+                                    local_feature: LocalFeature) -> None:
+    """The contract of a descriptor aggregated from local features
+    (``aggregates_local_features``), on ``local_feature``'s features: unit (D,) float32
+    vectors that retrieve a shifted image; fitted state round-trips."""
+    _require(plugin.aggregates_local_features, "pixel descriptors run check_global_descriptor")
+    features = [local_feature.extract(textured_image(seed)) for seed in range(4)]
+    if plugin.requires_fit:
+        plugin.fit_features(iter(features))
+    vectors = np.stack([plugin.describe_features(f) for f in features])
+    _require(vectors.dtype == np.float32 and vectors.ndim == 2,
+             f"descriptors must be (D,) float32, got {vectors.dtype} {vectors.shape[1:]}")
+    _require_close(np.linalg.norm(vectors, axis=1), np.ones(len(vectors)),
+                   "descriptors must be L2-normalised", atol=1e-4)
+    shifted = local_feature.extract(np.roll(textured_image(0), 7, axis=1))
+    _require((vectors @ plugin.describe_features(shifted)).argmax() == 0,
+             "a shifted image must be most similar to its original")
+    if plugin.requires_fit:
+        fresh = type(plugin)(plugin.params)
+        fresh.load_state(plugin.state())
+        _require_close(fresh.describe_features(features[1]), vectors[1],
+                       "a fresh instance with the saved state must describe alike", atol=1e-5)
+
+
 def check_named_global_descriptor(plugin: GlobalDescriptor, names: list[str]) -> np.ndarray:
     """The contract of a descriptor looked up by image name (``describes_pixels = False``):
     for ``names`` it holds, (D,) float32 unit vectors of one D, repeatable, and independent
@@ -280,6 +304,12 @@ def check_plugin(plugin: Plugin) -> None:
             "(describes_pixels = False), so its contract needs names it holds: call "
             "rlocs_core.testing.check_named_global_descriptor(plugin, names)"
         )
+    elif isinstance(plugin, GlobalDescriptor) and plugin.aggregates_local_features:
+        from rlocs_core.registry.discovery import default_registry
+
+        # Any local feature does; SIFT needs no weights.
+        check_feature_global_descriptor(plugin, default_registry().create(
+            "local_feature", "sift", {"max_keypoints": 1024}))
     elif isinstance(plugin, GlobalDescriptor):
         check_global_descriptor(plugin)
     elif isinstance(plugin, PoseSolver):
