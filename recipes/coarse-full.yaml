@@ -9,5 +9,6 @@ localization:
     pose: per_candidate
     clustering: {method: dbscan}
     rerank: true
-  refinement: {enabled: false}
+  # the paper's Module IV, for the rows that turn it on (oc-*): it always iterates
+  refinement: {enabled: false, certain: null}
 observation_filters: []

@@ -15,6 +15,10 @@ local_feature:
   params:
     max_keypoints: 4096
     root_sift: true
+    # Detected at 1024 px on the longer side: a third of full-size SIFT's time on Strecha's
+    # 1536 px, and fewer keypoints to match, at the same recall by day, at night and under
+    # relighting (docs/benchmarks.md, "Query profile"). Smaller images are taken as they are.
+    max_size: 1024
 
 matcher:
   plugin: mnn
@@ -53,6 +57,10 @@ localization:
     max_iterations: 4
     point_descriptors: medoid
     search_radius_px: 16.0
+    # A coarse pose whose Monte-Carlo spread is already this small is kept: an iteration
+    # would move it by a millimetre or two either way, at the cost of a KNN, a PnP and
+    # another Monte-Carlo run (docs/benchmarks.md, "Query profile").
+    certain: {position_m: 0.005, rotation_deg: 0.05}
   escalation:
     conditioning:
       enabled: true
