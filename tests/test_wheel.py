@@ -28,9 +28,15 @@ SOURCES = ("pyproject.toml", "README.md", "LICENSE", "recipes", "rlocs_core", "r
 TIMEOUT_S = 600
 
 
+def without_pythonpath() -> dict[str, str]:
+    """The environment less PYTHONPATH: with the checkout on it, pip takes the checkout's
+    rlocs for an installed one of the wheel's version and installs nothing."""
+    return {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}
+
+
 def run(command: list[str], cwd: Path, env: dict[str, str] | None = None) -> str:
     done = subprocess.run(command, cwd=cwd, capture_output=True, text=True, timeout=TIMEOUT_S,
-                          env=env)
+                          env=without_pythonpath() if env is None else env)
     assert done.returncode == 0, f"{command}\n{done.stdout}\n{done.stderr}"
     return done.stdout
 
@@ -70,7 +76,7 @@ def test_the_wheel_installs_and_runs_outside_the_checkout(tmp_path):
     bin_dir = fresh_environment(tmp_path, wheel)
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
-    env = {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}
+    env = without_pythonpath()
     env["RLOCS_CACHE"] = str(tmp_path / "cache")
 
     where = run([str(bin_dir / "python"), "-c", "import json, sys, rlocs_core; "
