@@ -21,9 +21,10 @@ browser:
 	@command -v chromium >/dev/null 2>&1 || (apt-get update -qq && apt-get install -y -qq chromium >/dev/null) \
 		|| echo "make: could not install chromium; the browser tests will skip"
 
+# One pytest-xdist worker per core, each with one library thread (tests/conftest.py).
 test: $(STAMP) browser
 	$(VENV)/bin/ruff check .
-	$(VENV)/bin/python -m pytest -q -rs
+	$(VENV)/bin/python -m pytest -q -rs -n auto --dist loadgroup
 
 # The figures of docs/benchmarks.md (about 30 minutes on 2 cores).
 benchmark: $(STAMP)

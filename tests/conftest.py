@@ -3,18 +3,42 @@
 When ../shared is there, a run that skipped a Strecha test fails: the accuracy tests must
 not go quiet on a machine that has their data. ``RLOCS_SHARED`` points elsewhere.
 
-The libraries keep their own thread counts (one per core): on an idle machine, as CI's,
-one thread per library made the suite half again as slow (docs/benchmarks.md, "Test
-suite"); on a busy one, ``OMP_NUM_THREADS=1 OPENCV_FOR_THREADS_NUM=1 make test`` saves the
-CPU that idle threads spin away.
+``make test`` runs the suite on pytest-xdist workers, one per core (``-n auto``), and each
+worker's libraries on one thread (``WORKER_THREADS``): a worker per core keeps the cores
+busy where one process left one idle between its threaded parts, and more threads than
+cores only spin (docs/benchmarks.md, "Test suite"). A plain ``pytest`` run, one process,
+leaves the libraries their own thread counts (one per core). The maps of the synthetic
+street and the Strecha feature cache are built once per run, whatever the number of workers
+(``built_once``).
 """
 
 import os
-from collections.abc import Iterator
+import shutil
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+
+# What a pytest-xdist worker sets to 1, before the test modules import numpy, torch and
+# OpenCV, which read these when they load; its subprocesses inherit them. An explicit
+# setting in the environment wins.
+WORKER_THREADS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                  "OPENCV_FOR_THREADS_NUM")
+
+
+def on_xdist_worker(config: pytest.Config) -> bool:
+    """Whether this is a pytest-xdist worker (the PYTEST_XDIST_WORKER variable is no sign:
+    a worker's subprocesses inherit it, a pytest run among them)."""
+    return hasattr(config, "workerinput")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """One library thread on a pytest-xdist worker."""
+    if on_xdist_worker(config):
+        for name in WORKER_THREADS:
+            os.environ.setdefault(name, "1")
+
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("RLOCS_SHARED", REPO.parent / "shared"))
@@ -57,34 +81,84 @@ def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Co
             f"put the scenes in {STRECHA}, or point RLOCS_SHARED elsewhere")
 
 
-@pytest.fixture(scope="session")
-def strecha_cache(tmp_path_factory) -> Path:
-    """One feature cache for the end-to-end runs on the Strecha scenes. Entries are keyed by
-    the image and by everything its features depend on, so the runs with the same local
-    feature (the default recipe's SIFT, ALIKED with and without LightGlue) extract once."""
-    return tmp_path_factory.mktemp("strecha-cache")
+# Under pytest-xdist (``--dist loadgroup``) the tests of one group run on one worker:
+# modules whose module-scoped fixtures take seconds, built once instead of once per worker,
+# and the two Strecha runs that extract the same ALIKED features (one extracts, the other
+# reads ``strecha_cache``). Other tests go to whichever worker is free.
+XDIST_GROUPS = {
+    "tests/test_retrieval_training.py": "retrieval-training",  # trains a checkpoint
+    "tests/test_synthetic.py": "synthetic",  # renders streets
+    "tests/test_datasets.py": "datasets",  # renders and degrades streets
+    "tests/test_ablation.py": "ablation",  # runs ablation tables
+    "tests/test_html_report.py": "html-report",  # runs to report on
+    "tests/test_ray.py": "ray",  # a local Ray cluster
+    "tests/test_strecha_learned.py::test_learned_recipe_localizes_every_query[aliked]":
+        "strecha-aliked",
+    "tests/test_strecha_learned.py::test_learned_recipe_localizes_every_query"
+    "[aliked-lightglue]": "strecha-aliked",
+}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark the tests of ``XDIST_GROUPS`` with their group."""
+    for item in items:
+        group = XDIST_GROUPS.get(item.nodeid, XDIST_GROUPS.get(item.nodeid.split("::")[0]))
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
+
+
+def built_once(request: pytest.FixtureRequest, name: str, leaf: str,
+               build: Callable[[Path], object]) -> Path:
+    """``.../name/leaf``, where ``build`` ran once in this test run: in one process,
+    or, under pytest-xdist, by the first worker to ask, in the run's temporary directory that
+    all workers share; the others wait for it on a lock file. What a build left half done
+    (it raised) is removed and built again by the next to ask."""
+    tmp_path_factory: pytest.TempPathFactory = request.getfixturevalue("tmp_path_factory")
+    if not on_xdist_worker(request.config):
+        path = tmp_path_factory.mktemp(name) / leaf
+        build(path)
+        return path
+    from filelock import FileLock  # torch's dependency
+
+    root = tmp_path_factory.getbasetemp().parent  # the run's: each worker's is beneath it
+    path, done = root / name / leaf, root / name / ".built"
+    with FileLock(root / f"{name}.lock"):
+        if not done.is_file():
+            shutil.rmtree(path.parent, ignore_errors=True)
+            path.parent.mkdir()
+            build(path)
+            done.touch()
+    return path
 
 
 @pytest.fixture(scope="session")
-def small_scene(tmp_path_factory) -> Path:
-    """A small synthetic street, rendered once per test session."""
+def strecha_cache(request) -> Path:
+    """One feature cache for the end-to-end runs on the Strecha scenes, shared by all
+    workers (each entry is written to a temporary file and renamed into place). Entries are
+    keyed by the image and by everything its features depend on, so the runs with the same
+    local feature (the default recipe's SIFT, ALIKED with and without LightGlue) extract
+    once where they do not run at the same time."""
+    return built_once(request, "strecha-cache", "cache", Path.mkdir)
+
+
+@pytest.fixture(scope="session")
+def small_scene(request) -> Path:
+    """A small synthetic street, rendered once per test run."""
     from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
 
-    root = tmp_path_factory.mktemp("synthetic") / "scene"
-    return generate_scene(root, SyntheticSceneConfig(
-        seed=3, width=320, height=240, num_mapping=8, num_query_day=3, num_query_night=3,
-    ))
+    return built_once(request, "synthetic", "scene", lambda root: generate_scene(
+        root, SyntheticSceneConfig(seed=3, width=320, height=240, num_mapping=8,
+                                   num_query_day=3, num_query_night=3)))
 
 
 @pytest.fixture(scope="session")
-def small_map(small_scene, tmp_path_factory) -> Path:
+def small_map(small_scene, request) -> Path:
     """The default recipe's map of ``small_scene``."""
     from rlocs_core.mapping import build_map
     from rlocs_core.registry.recipes import load_recipe
 
-    out = tmp_path_factory.mktemp("map") / "map"
-    build_map(load_recipe(DEFAULT_RECIPE), small_scene / "mapping", out, None, show_progress=False)
-    return out
+    return built_once(request, "map", "map", lambda out: build_map(
+        load_recipe(DEFAULT_RECIPE), small_scene / "mapping", out, None, show_progress=False))
 
 
 # Smaller ALIKED inputs for the learned step on 2 CPU cores: the small street is 320x240
@@ -94,7 +168,7 @@ LEARNED_CPU = ["localization.escalation.learned.local_feature.params.max_keypoin
 
 
 @pytest.fixture(scope="session")
-def learned_small_map(small_scene, tmp_path_factory) -> Path:
+def learned_small_map(small_scene, request) -> Path:
     """The default recipe's map of ``small_scene`` with the learned step's ALIKED part
     (``LEARNED_CPU``), built with ../shared/weights."""
     from rlocs_core.mapping import build_map
@@ -102,12 +176,14 @@ def learned_small_map(small_scene, tmp_path_factory) -> Path:
 
     if not (SHARED / "weights" / "aliked").is_dir():
         pytest.skip("../shared/weights is absent: ALIKED's weights come with ../shared")
-    out = tmp_path_factory.mktemp("learned-map") / "map"
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setenv("RLOCS_WEIGHTS", str(SHARED / "weights"))
-        build_map(load_recipe(DEFAULT_RECIPE, LEARNED_CPU), small_scene / "mapping", out, None,
-                  show_progress=False)
-    return out
+
+    def build(out: Path) -> None:
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setenv("RLOCS_WEIGHTS", str(SHARED / "weights"))
+            build_map(load_recipe(DEFAULT_RECIPE, LEARNED_CPU), small_scene / "mapping", out,
+                      None, show_progress=False)
+
+    return built_once(request, "learned-map", "map", build)
 
 
 CHROMIUM = Path(os.environ.get("RLOCS_CHROMIUM", "/usr/bin/chromium"))
