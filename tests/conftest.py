@@ -99,12 +99,18 @@ XDIST_GROUPS = {
 }
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Mark the tests of ``XDIST_GROUPS`` with their group."""
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark the tests of ``XDIST_GROUPS`` with their group. On a pytest-xdist worker, put
+    the files that have ``slow`` tests first, each file's tests still together and in their
+    order (module fixtures are built once): the workers take work in this order, so the
+    long tests start early instead of leaving one worker idle at the end."""
     for item in items:
         group = XDIST_GROUPS.get(item.nodeid, XDIST_GROUPS.get(item.nodeid.split("::")[0]))
         if group is not None:
             item.add_marker(pytest.mark.xdist_group(group))
+    if on_xdist_worker(config):
+        slow_files = {item.path for item in items if item.get_closest_marker("slow")}
+        items.sort(key=lambda item: item.path not in slow_files)  # stable
 
 
 def built_once(request: pytest.FixtureRequest, name: str, leaf: str,
