@@ -4,7 +4,7 @@ When ../shared is there, a run that skipped a Strecha test fails: the accuracy t
 not go quiet on a machine that has their data. ``RLOCS_SHARED`` points elsewhere.
 
 ``make test`` runs the suite on pytest-xdist workers, one per core (``-n auto``), and each
-worker's libraries on one thread (``WORKER_THREADS``): a worker per core keeps the cores
+worker's libraries on one thread (``WORKER_ENVIRONMENT``): a worker per core keeps the cores
 busy where one process left one idle between its threaded parts, and more threads than
 cores only spin (docs/benchmarks.md, "Test suite"). A plain ``pytest`` run, one process,
 leaves the libraries their own thread counts (one per core). The maps of the synthetic
@@ -20,11 +20,14 @@ from pathlib import Path
 
 import pytest
 
-# What a pytest-xdist worker sets to 1, before the test modules import numpy, torch and
-# OpenCV, which read these when they load; its subprocesses inherit them. An explicit
-# setting in the environment wins.
-WORKER_THREADS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-                  "OPENCV_FOR_THREADS_NUM")
+# What a pytest-xdist worker sets, before the test modules import numpy, torch and OpenCV,
+# which read these when they load; its subprocesses inherit them. An explicit setting in the
+# environment wins. One thread each; where a test asks for more (library_threads), OpenMP
+# threads that wait sleep instead of spinning: on 2 busy cores the retrieval training's
+# fixture at 2 threads took 62-86 s spinning, 21-28 s sleeping (docs/benchmarks.md).
+WORKER_ENVIRONMENT = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+                      "OPENBLAS_NUM_THREADS": "1", "OPENCV_FOR_THREADS_NUM": "1",
+                      "OMP_WAIT_POLICY": "PASSIVE"}
 
 
 def on_xdist_worker(config: pytest.Config) -> bool:
@@ -34,10 +37,10 @@ def on_xdist_worker(config: pytest.Config) -> bool:
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """One library thread on a pytest-xdist worker."""
+    """One library thread on a pytest-xdist worker (``WORKER_ENVIRONMENT``)."""
     if on_xdist_worker(config):
-        for name in WORKER_THREADS:
-            os.environ.setdefault(name, "1")
+        for name, value in WORKER_ENVIRONMENT.items():
+            os.environ.setdefault(name, value)
 
 
 REPO = Path(__file__).resolve().parents[1]
