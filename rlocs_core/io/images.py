@@ -14,9 +14,22 @@ if TYPE_CHECKING:
     from rlocs_core.geometry import Camera
 
 
+# The image is its stored pixels: EXIF orientation is not applied (docs/intrinsics.md,
+# "Orientation"). Calibrations (COLMAP, kapture, pycolmap's EXIF reader) and image headers
+# describe the stored pixels; OpenCV's default turns a tagged JPEG, and not its intrinsics.
+DECODE_FLAGS = cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION
+
+
+def decode_image(data: np.ndarray) -> np.ndarray | None:
+    """RGB uint8 pixels of an encoded image, as stored (EXIF orientation ignored); None
+    where OpenCV cannot decode it. Every reader of query and mapping images decodes here."""
+    image = cv2.imdecode(data, DECODE_FLAGS)
+    return None if image is None else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
 def read_image(path: Path) -> np.ndarray:
-    """RGB uint8 (H, W, 3). Missing, empty, unreadable and truncated files raise
-    ``InputError``."""
+    """RGB uint8 (H, W, 3), the stored pixels (EXIF orientation ignored). Missing, empty,
+    unreadable and truncated files raise ``InputError``."""
     if not path.is_file():
         raise InputError(f"image {path} does not exist; check the session's records_camera.txt")
     data = np.fromfile(path, dtype=np.uint8)
@@ -24,10 +37,10 @@ def read_image(path: Path) -> np.ndarray:
         raise InputError(f"image {path} is empty (0 bytes); re-copy or replace the file")
     if not looks_complete(data):
         raise InputError(f"image {path} is truncated (its end marker is missing); re-copy the file")
-    image = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    image = decode_image(data)
     if image is None:
         raise InputError(f"image {path} cannot be decoded as an image; replace the file")
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return image
 
 
 def check_image_size(pixels: np.ndarray, camera: Camera, path: Path | str) -> None:

@@ -25,6 +25,7 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field
 
 from rlocs_core.errors import InputError
+from rlocs_core.io.images import DECODE_FLAGS
 
 IMAGE_SUFFIX = "_leftImg8bit.png"
 LABEL_SUFFIX = "_gtFine_labelTrainIds.png"
@@ -115,7 +116,7 @@ def find_samples(root: Path, split: str = "train") -> list[Sample]:
 
 def read_sample(sample: Sample) -> tuple[np.ndarray, np.ndarray]:
     """(H, W, 3) RGB uint8 and (H, W) uint8 labels of one sample, checked."""
-    image = cv2.imread(str(sample.image), cv2.IMREAD_COLOR)
+    image = cv2.imread(str(sample.image), DECODE_FLAGS)  # labels are stored pixels
     if image is None:
         raise InputError(f"image {sample.image} cannot be read; replace or remove it")
     labels = cv2.imread(str(sample.label), cv2.IMREAD_UNCHANGED)
