@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rlocs_core.geometry import Pose
+from rlocs_core.geometry import Camera, Pose
 
 if TYPE_CHECKING:
     import torch
@@ -116,10 +116,13 @@ class Matches:
 
 @dataclass(frozen=True, eq=False)
 class PoseEstimate:
-    """A solver's answer: the pose and which of the given 2D-3D matches support it."""
+    """A solver's answer: the pose and which of the given 2D-3D matches support it;
+    ``camera``: the intrinsics estimated with the pose (``PoseSolver.solve_focal``), None
+    where the camera was held fixed."""
 
     cam_from_world: Pose
     inlier_mask: np.ndarray
+    camera: Camera | None = None
 
     @property
     def num_inliers(self) -> int:

@@ -183,6 +183,8 @@ class PoseSolver(Plugin):
     """Absolute pose from 2D-3D correspondences."""
 
     kind = "pose_solver"
+    # Whether ``solve_focal`` is implemented: queries without intrinsics need it.
+    estimates_focal: ClassVar[bool] = False
 
     @abstractmethod
     def solve(
@@ -200,6 +202,15 @@ class PoseSolver(Plugin):
         """
         estimate = self.solve(points2d, points3d, camera)
         return None if estimate is None else estimate.cam_from_world
+
+    def solve_focal(
+        self, points2d: np.ndarray, points3d: np.ndarray, camera: Camera
+    ) -> PoseEstimate | None:
+        """Pose and focal length, for a query whose intrinsics are unknown: ``camera`` is
+        the prior (its size and principal point are kept; its focal length, and the radial
+        term of a SIMPLE_RADIAL camera where the solver can, are estimated). The answer's
+        ``camera`` holds the estimate. Solvers that implement it set ``estimates_focal``."""
+        raise NotImplementedError(f"pose_solver {self.name} cannot estimate a focal length")
 
 
 @dataclass(eq=False)

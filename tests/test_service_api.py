@@ -280,7 +280,10 @@ def test_openapi_documents_the_request_and_every_answer(client):
     operation = schema["paths"]["/v1/localize"]["post"]
     body_ref = operation["requestBody"]["content"]["multipart/form-data"]["schema"]["$ref"]
     form = schemas[body_ref.rsplit("/", 1)[1]]
-    assert set(form["required"]) == {"image", "model", "width", "height", "params"}
+    # The camera fields are optional: without them the focal length is estimated.
+    assert set(form["required"]) == {"image"}
+    assert {"model", "width", "height", "params"} <= set(form["properties"])
+    assert "IntrinsicsRecord" in schemas
     responses = operation["responses"]
     assert responses["200"]["content"]["application/json"]["schema"]["$ref"].endswith(
         "/LocalizeResponse")

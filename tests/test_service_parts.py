@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from rlocs_core.service.camera_fields import parse_camera, parse_numbers
 from rlocs_core.service.errors import RequestError
 from rlocs_core.service.pool import JobAborted, JobTimeout, LocalizerPool
-from rlocs_core.service.upload import check_size, decode, read_header
+from rlocs_core.service.upload import decode, read_header, upload_intrinsics
 
 
 class Counter:
@@ -169,7 +169,11 @@ def test_params_are_a_json_list_or_separated_numbers(text):
 def test_a_camera_from_good_fields():
     camera = parse_camera("simple_radial", 320, 240, "[250, 160, 120, -0.01]")
     assert (camera.model, camera.width, camera.height) == ("SIMPLE_RADIAL", 320, 240)
-    check_size(np.zeros((240, 320, 3), np.uint8), camera)
+    assert upload_intrinsics(np.zeros((240, 320, 3), np.uint8), camera, b"").camera is camera
     with pytest.raises(RequestError, match="320x240") as wrong:
-        check_size(np.zeros((240, 321, 3), np.uint8), camera)
+        upload_intrinsics(np.zeros((240, 321, 3), np.uint8), camera, b"")
     assert wrong.value.field == "width"
+    # Half the size, the same aspect ratio: the camera scaled, not an error.
+    half = upload_intrinsics(np.zeros((120, 160, 3), np.uint8), camera, b"")
+    assert (half.source, half.scale) == ("scaled", 0.5)
+    assert half.camera.params == (125.0, 80.0, 60.0, -0.01)

@@ -39,7 +39,8 @@ def command_evaluate(args: Any) -> None:
     estimates = read_trajectories(trajectories)
     names = {}
     if args.query is not None:
-        names = {i.key: i.name for i in read_session(args.query, require_poses=False).images}
+        names = {i.key: i.name for i in read_session(
+            args.query, require_poses=False, allow_unknown_cameras=True).images}
     evaluation = evaluate(estimates, read_trajectories(args.ground_truth), names, thresholds)
     seconds = summary.get("seconds_per_query")
     print(format_table([ReportRow(results.name, evaluation, seconds)]))

@@ -62,7 +62,7 @@ def run_pipeline(
     inputs = [mapping, *(path for _, query_dir, truth in queries for path in (query_dir, truth))]
     check_output_directory(out, inputs, kind=OutputKind.RUN)
     for _, query_dir, ground_truth in queries:  # fail before hours of mapping, not after
-        read_session(query_dir, require_poses=False)
+        read_session(query_dir, require_poses=False, allow_unknown_cameras=True)
         read_trajectories(ground_truth)
     snapshot = recipe_snapshot(recipe)
     rows: list[ReportRow] = []

@@ -14,7 +14,9 @@ import numpy as np
 
 from rlocs_core.errors import InputError
 from rlocs_core.geometry import Camera, Pose
+from rlocs_core.io.exif import read_exif_file
 from rlocs_core.io.images import check_image_size, read_image
+from rlocs_core.io.intrinsics import QueryIntrinsics, UnknownCamera, resolve_intrinsics
 from rlocs_core.io.names import NameSet
 
 SENSORS_FILE = Path("sensors") / "sensors.txt"
@@ -28,12 +30,13 @@ RecordKey = tuple[int, str]
 
 @dataclass(frozen=True)
 class SessionImage:
-    """One image record of a session."""
+    """One image record of a session; ``camera`` is an ``UnknownCamera`` only in a query
+    session read with ``allow_unknown_cameras``."""
 
     name: str
     key: RecordKey
     path: Path
-    camera: Camera
+    camera: Camera | UnknownCamera
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,10 +55,26 @@ def read_session_image(image: SessionImage) -> np.ndarray:
     return pixels
 
 
-def camera_from_kapture(sensor: kapture.Camera, where: str) -> Camera:
-    """An rlocs camera from a kapture one; ``where`` (the file) prefixes any error."""
+def query_intrinsics(image: SessionImage, pixels: np.ndarray) -> QueryIntrinsics:
+    """The intrinsics a query image is localized with (``resolve_intrinsics``): its camera,
+    the camera scaled to the image's size, or a prior from the file's EXIF."""
+    height, width = pixels.shape[:2]
+    camera = image.camera
+    if isinstance(camera, UnknownCamera):
+        return resolve_intrinsics(None, width, height, read_exif_file(image.path),
+                                  str(image.path), (camera.width, camera.height))
+    return resolve_intrinsics(camera, width, height, None, f"image {image.path}")
+
+
+def camera_from_kapture(sensor: kapture.Camera, where: str,
+                        allow_unknown: bool = False) -> Camera | UnknownCamera:
+    """An rlocs camera from a kapture one; ``where`` (the file) prefixes any error.
+    ``allow_unknown``: kapture's ``UNKNOWN_CAMERA, W, H`` gives an ``UnknownCamera``."""
     params = [float(v) for v in sensor.camera_params]
     model = sensor.camera_type.value
+    if model == UnknownCamera.model and not allow_unknown:
+        raise InputError(f"{where}: camera {model} has no intrinsics; a mapping session "
+                         "needs calibrated cameras (only query sessions may leave them out)")
     # Everything downstream divides by focal lengths and allocates by image size, so
     # reject what kapture accepts but no real camera has.
     if len(params) < 2 or not all(math.isfinite(v) for v in params):
@@ -64,6 +83,8 @@ def camera_from_kapture(sensor: kapture.Camera, where: str) -> Camera:
     if not (width.is_integer() and height.is_integer() and width > 0 and height > 0):
         raise InputError(f"{where}: camera {model} has width {width:g} and height {height:g}; "
                          "both must be positive whole numbers of pixels")
+    if model == UnknownCamera.model:
+        return UnknownCamera(int(width), int(height))
     try:
         camera = Camera(model, int(width), int(height), tuple(params[2:]))
     except InputError as error:
@@ -108,10 +129,12 @@ def _check_required_files(root: Path, require_poses: bool) -> None:
             )
 
 
-def read_session(root: Path, require_poses: bool, check_images: bool = True) -> Session:
+def read_session(root: Path, require_poses: bool, check_images: bool = True,
+                 allow_unknown_cameras: bool = False) -> Session:
     """Read a kapture session. Errors name the file at fault.
 
-    With ``check_images`` every listed image file must exist (a map keeps no images).
+    With ``check_images`` every listed image file must exist (a map keeps no images);
+    with ``allow_unknown_cameras`` (query sessions) a camera may be ``UNKNOWN_CAMERA``.
     """
     root = Path(root)
     _check_required_files(root, require_poses)
@@ -127,7 +150,8 @@ def read_session(root: Path, require_poses: bool, check_images: bool = True) -> 
         # Before the name makes a path: a name may not lead out of records_data.
         names.add(name, f"{root / RECORDS_FILE}:{_next_line(lines, name)}")
         if sensor_id not in cameras:
-            cameras[sensor_id] = _camera(root, sensors.get(sensor_id), sensor_id, name)
+            cameras[sensor_id] = _camera(root, sensors.get(sensor_id), sensor_id, name,
+                                         allow_unknown_cameras)
         path = root / IMAGES_DIR / name
         if check_images and not path.is_file():
             raise InputError(f"image {path} listed in {root / RECORDS_FILE} does not exist")
@@ -156,11 +180,13 @@ def _next_line(lines: dict[str, list[int]], name: str) -> str:
     return str(numbers.pop(0)) if numbers else "?"
 
 
-def _camera(root: Path, sensor: Any, sensor_id: str, name: str) -> Camera:
+def _camera(root: Path, sensor: Any, sensor_id: str, name: str,
+            allow_unknown: bool) -> Camera | UnknownCamera:
     if not isinstance(sensor, kapture.Camera):
         raise InputError(f"{root / RECORDS_FILE}: {name} names sensor {sensor_id!r}, "
                          f"which {SENSORS_FILE} does not define as a camera")
-    return camera_from_kapture(sensor, f"{root / SENSORS_FILE}: sensor {sensor_id!r}")
+    return camera_from_kapture(sensor, f"{root / SENSORS_FILE}: sensor {sensor_id!r}",
+                               allow_unknown)
 
 
 def _pose(root: Path, trajectories: kapture.Trajectories, key: RecordKey, name: str) -> Pose:

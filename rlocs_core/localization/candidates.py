@@ -12,6 +12,7 @@ from rlocs_core.execution.substeps import substep
 from rlocs_core.features import Features
 from rlocs_core.geometry import Pose
 from rlocs_core.interfaces import Matcher, ObservationFilter, PoseSolver
+from rlocs_core.io.intrinsics import plausible_focal
 from rlocs_core.localization.filtering import filter_matches
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Candidate, Correspondences, PoseFit
@@ -100,12 +101,17 @@ def solve(solver: PoseSolver, query: Query, matches: Correspondences,
     pose is no pose (``finite_pose``)."""
     if len(matches) == 0:
         return None
+    points2d, points3d = query.points2d(matches.keypoints), scene_map.points3d[matches.points]
     with substep("pnp"):
-        estimate = solver.solve(query.points2d(matches.keypoints),
-                                scene_map.points3d[matches.points], query.camera)
+        if query.estimate_focal:
+            estimate = solver.solve_focal(points2d, points3d, query.camera)
+            if estimate is not None and not plausible_focal(estimate.camera):
+                return None
+        else:
+            estimate = solver.solve(points2d, points3d, query.camera)
     if estimate is None or finite_pose(estimate.cam_from_world, solver) is None:
         return None
-    return PoseFit(estimate.cam_from_world, matches, estimate.inlier_mask)
+    return PoseFit(estimate.cam_from_world, matches, estimate.inlier_mask, estimate.camera)
 
 
 def finite_pose(pose: Pose | None, solver: PoseSolver) -> Pose | None:

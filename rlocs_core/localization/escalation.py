@@ -137,7 +137,8 @@ class Escalation:
             return None
         fit = max(seeds, key=lambda c: c.num_inliers).fit
         for index in range(1, settings.max_iterations + 1):
-            grown = self.refiner.guided_fit(query, fit.cam_from_world, index)
+            grown = self.refiner.guided_fit(query.with_camera(fit.camera), fit.cam_from_world,
+                                            index)
             if grown is None or grown.num_inliers <= fit.num_inliers:
                 break
             fit = grown

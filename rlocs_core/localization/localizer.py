@@ -18,7 +18,8 @@ from rlocs_core.execution.tasks import PluginBlueprint
 from rlocs_core.geometry import Camera
 from rlocs_core.interfaces import LocalFeature
 from rlocs_core.io.images import check_image_size, read_image
-from rlocs_core.io.sessions import SessionImage
+from rlocs_core.io.intrinsics import QueryIntrinsics
+from rlocs_core.io.sessions import SessionImage, query_intrinsics
 from rlocs_core.localization.candidates import CandidateMatcher, Retriever
 from rlocs_core.localization.coarse import coarse_pose
 from rlocs_core.localization.confidence import ConfidenceModel
@@ -141,20 +142,26 @@ class Localizer:
         start = time.perf_counter()
         with substep("read"):
             pixels = read_image(image.path)
-        check_image_size(pixels, image.camera, image.path)  # the message names the file
+        intrinsics = query_intrinsics(image, pixels)  # the messages name the file
         read_seconds = time.perf_counter() - start
-        result = self.localize(image.name, pixels, image.camera)
+        result = self.localize(image.name, pixels, intrinsics)
         result.seconds = {"read": read_seconds, **result.seconds,
                           "total": time.perf_counter() - start}
         return result
 
-    def localize(self, name: str, pixels: np.ndarray, camera: Camera,
+    def localize(self, name: str, pixels: np.ndarray, camera: Camera | QueryIntrinsics,
                  descriptor: np.ndarray | None = None) -> QueryResult:
         """Localize an RGB uint8 image taken with ``camera``; an image of another size than
-        the camera's is an ``InputError``: its intrinsics would not apply. ``descriptor``:
-        the query's global descriptor where the caller has it (the learned step reuses the
-        first attempt's), else computed here."""
+        the camera's is an ``InputError``: its intrinsics would not apply. ``camera`` as
+        ``QueryIntrinsics`` (``rlocs_core.io.intrinsics``): a scaled camera, or a prior
+        whose focal length is estimated with the pose. ``descriptor``: the query's global
+        descriptor where the caller has it (the learned step reuses the first attempt's),
+        else computed here."""
+        intrinsics = (camera if isinstance(camera, QueryIntrinsics)
+                      else QueryIntrinsics.given(camera))
+        camera = intrinsics.camera
         check_image_size(pixels, camera, name)
+        self._check_solver(intrinsics)
         seconds: dict[str, float] = {}
         steps: list[str] = []
 
@@ -166,7 +173,7 @@ class Localizer:
             return value
 
         feature = self.escalation.feature_for(pixels, steps, timed)
-        query = self._query(name, pixels, camera, feature, timed)
+        query = self._query(name, pixels, intrinsics, feature, timed)
         if descriptor is None:
             descriptor = timed("retrieval", lambda: self._describe(query, pixels))
         candidates = timed("retrieval", lambda: self.retriever.retrieve(
@@ -179,11 +186,12 @@ class Localizer:
             candidates, coarse = self.escalation.escalate(query, descriptor, candidates, coarse,
                                                           steps, timed)
         result = QueryResult(name, None, coarse.failure, candidates, coarse.reranked,
-                             coarse.winning_cluster, seconds=seconds, escalation=steps)
+                             coarse.winning_cluster, seconds=seconds, escalation=steps,
+                             intrinsics=intrinsics)
         if coarse.fit is not None:
             self._finish(result, query, coarse.fit, timed)
         if result.cam_from_world is None and self.learned is not None:
-            result = self._learned_attempt(result, pixels, camera, descriptor)
+            result = self._learned_attempt(result, pixels, intrinsics, descriptor)
         return result
 
     def _describe(self, query: Query, pixels: np.ndarray) -> np.ndarray:
@@ -194,13 +202,20 @@ class Localizer:
             return descriptor.describe_features(query.features)
         return descriptor.describe_named(query.name, pixels)
 
-    def _learned_attempt(self, first: QueryResult, pixels: np.ndarray, camera: Camera,
-                         descriptor: np.ndarray) -> QueryResult:
+    def _check_solver(self, intrinsics: QueryIntrinsics) -> None:
+        solver = self.components.pose_solver
+        if intrinsics.estimate_focal and not solver.estimates_focal:
+            raise InputError(f"the query has no intrinsics, and pose_solver {solver.name} "
+                             "cannot estimate a focal length; give the query's camera, or "
+                             "use pose_solver pycolmap_lo_ransac")
+
+    def _learned_attempt(self, first: QueryResult, pixels: np.ndarray,
+                         intrinsics: QueryIntrinsics, descriptor: np.ndarray) -> QueryResult:
         """The learned step: the query localized again on the map's learned part; its result
         where it gives a pose, else the first attempt's. Either way ``escalation`` records
         the step and ``seconds["learned"]`` its whole cost."""
         clock = time.perf_counter()
-        second = self.learned.localize(first.name, pixels, camera, descriptor)
+        second = self.learned.localize(first.name, pixels, intrinsics, descriptor)
         seconds = {**first.seconds, LEARNED: time.perf_counter() - clock}
         steps = [*first.escalation, LEARNED]
         if second.cam_from_world is None:
@@ -209,8 +224,8 @@ class Localizer:
         second.seconds, second.escalation = seconds, [*steps, *second.escalation]
         return second
 
-    def _query(self, name: str, pixels: np.ndarray, camera: Camera, feature: LocalFeature,
-               timed) -> Query:
+    def _query(self, name: str, pixels: np.ndarray, intrinsics: QueryIntrinsics,
+               feature: LocalFeature, timed) -> Query:
         """The query's features (timed as ``extraction``) and, with a segmenter, the labels at
         its keypoints (as ``segmentation``, and only there)."""
         features = timed("extraction", lambda: feature.extract(pixels).with_image_size(
@@ -220,7 +235,7 @@ class Localizer:
         if segmenter is not None:
             labels = timed("segmentation", lambda: sample_labels(
                 segmenter.segment_named(name, pixels), features.keypoints))
-        return Query(name, features, camera, labels)
+        return Query(name, features, intrinsics.camera, labels, intrinsics.estimate_focal)
 
     def _finish(self, result: QueryResult, query: Query, fit: PoseFit, timed) -> None:
         """Refine the coarse pose if the recipe says so, then accept it or say why not."""
@@ -231,6 +246,7 @@ class Localizer:
             result.refinement = outcome.iterations
             result.coarse_uncertainty = outcome.start_uncertainty
             result.uncertainty = outcome.uncertainty
+        result.estimated_camera = fit.camera
         result.num_correspondences = len(fit.correspondences)
         result.num_inliers = fit.num_inliers
         if fit.num_inliers >= self.settings.min_inliers:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -15,13 +15,19 @@ class Query:
     """One query image reduced to what matching and pose solving need.
 
     ``keypoint_labels`` (N,) are the Segmenter's labels under each keypoint, or None when
-    the recipe has no Segmenter.
+    the recipe has no Segmenter. ``estimate_focal``: the camera is a prior whose focal
+    length the pose solver estimates (a query without intrinsics).
     """
 
     name: str
     features: Features
     camera: Camera
     keypoint_labels: np.ndarray | None = None
+    estimate_focal: bool = False
+
+    def with_camera(self, camera: Camera | None) -> Query:
+        """The query seen through an estimated camera (a fit's); itself where None."""
+        return self if camera is None else replace(self, camera=camera)
 
     def points2d(self, keypoint_indices: np.ndarray) -> np.ndarray:
         return self.features.keypoints[keypoint_indices].astype(np.float64)

@@ -8,7 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from rlocs_core.geometry import Pose
+from rlocs_core.geometry import Camera, Pose
+from rlocs_core.io.intrinsics import GIVEN, QueryIntrinsics
 
 
 class Failure(StrEnum):
@@ -55,11 +56,13 @@ class Correspondences:
 
 @dataclass(eq=False)
 class PoseFit:
-    """A PoseSolver's answer on given correspondences, kept with them."""
+    """A PoseSolver's answer on given correspondences, kept with them; ``camera``: the
+    intrinsics estimated with the pose, None where they were given."""
 
     cam_from_world: Pose
     correspondences: Correspondences
     inlier_mask: np.ndarray
+    camera: Camera | None = None
 
     @property
     def num_inliers(self) -> int:
@@ -172,6 +175,8 @@ class QueryResult:
     ``conditioned``, ``more_candidates``, ``grown``), empty for the plain path.
     ``confidence``: the calibrated probability that the returned pose is right
     (:mod:`rlocs_core.localization.confidence`); None when not localized or without a spread.
+    ``intrinsics``: the camera the query was localized with and where it came from, and
+    ``estimated_camera`` the intrinsics estimated with the pose (a query without them).
     """
 
     name: str
@@ -190,6 +195,8 @@ class QueryResult:
     seconds: dict[str, float] = field(default_factory=dict)
     escalation: list[str] = field(default_factory=list)  # the steps taken, in order
     confidence: float | None = None
+    intrinsics: QueryIntrinsics | None = None
+    estimated_camera: Camera | None = None
 
     @property
     def localized(self) -> bool:
@@ -220,6 +227,9 @@ class QueryResult:
             "seconds": self.seconds,
             "escalation": self.escalation,
             "confidence": self.confidence,
+            # null where the camera was given for the image's size and used as it is
+            "intrinsics": (None if self.intrinsics is None or self.intrinsics.source == GIVEN
+                           else self.intrinsics.to_json(self.estimated_camera)),
         }
 
 

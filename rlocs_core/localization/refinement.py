@@ -60,9 +60,10 @@ class Refiner:
             return RefinementOutcome(start, start_uncertainty, start_uncertainty, iterations)
         for index in range(1, self.settings.max_iterations + 1):
             clock = time.perf_counter()
+            # With the focal length estimated, each pass sees through the best fit's camera.
             with substep(f"iteration-{index}"):
-                fit, selected, matched, filtered = self._iterate(query, best.cam_from_world,
-                                                                 index)
+                fit, selected, matched, filtered = self._iterate(
+                    query.with_camera(best.camera), best.cam_from_world, index)
                 usable = fit is not None and fit.num_inliers >= self.min_inliers
                 uncertainty = self.uncertainty(query, fit) if usable else None
             accepted = uncertainty is not None and uncertainty.score < best_uncertainty.score
@@ -88,7 +89,8 @@ class Refiner:
         # matches, not by which random subsets happened to be drawn.
         rng = np.random.default_rng(self.settings.seed)
         with substep("monte-carlo"):
-            return pose_uncertainty(fit, query, self.solver, self.map, self.settings, rng)
+            return pose_uncertainty(fit, query.with_camera(fit.camera), self.solver, self.map,
+                                    self.settings, rng)
 
     def guided_fit(self, query: Query, pose: Pose, index: int) -> PoseFit | None:
         """One pass of Module IV from ``pose`` (pass ``index`` of the filters): the

@@ -160,7 +160,7 @@ def localize_session(
     inputs = [Path(map_dir), Path(query_dir)]
     # Before the work, not after.
     out_dir = check_output_directory(out_dir, inputs, kind=OutputKind.LOCALIZATION)
-    session = read_session(Path(query_dir), require_poses=False)
+    session = read_session(Path(query_dir), require_poses=False, allow_unknown_cameras=True)
     start = time.perf_counter()
     localizer = Localizer(load_map(Path(map_dir)), recipe, registry)
     map_load_seconds = time.perf_counter() - start

@@ -17,8 +17,9 @@ from fastapi.security import HTTPBearer
 from rlocs_core import __version__
 from rlocs_core.errors import RlocsError
 from rlocs_core.geometry import Camera
+from rlocs_core.io.intrinsics import UnknownCamera
 from rlocs_core.localization import Localizer
-from rlocs_core.service.camera_fields import parse_camera
+from rlocs_core.service.camera_fields import CameraFields
 from rlocs_core.service.errors import RequestError, install_error_handlers
 from rlocs_core.service.guard import LOCALIZE_PATH, RequestGuard
 from rlocs_core.service.loading import Service, load_service
@@ -31,7 +32,13 @@ from rlocs_core.service.schemas import (
     LocalizeResponse,
     MapResponse,
 )
-from rlocs_core.service.upload import ImageHeader, check_size, decode, read_header, read_upload
+from rlocs_core.service.upload import (
+    ImageHeader,
+    decode,
+    read_header,
+    read_upload,
+    upload_intrinsics,
+)
 
 __all__ = ["create_app", "load_service"]
 log = logging.getLogger("rlocs.service")
@@ -85,20 +92,28 @@ def _add_localize_route(app: FastAPI, service: Service) -> None:
               responses=_errors(400, 401, 403, 408, 413, 415, 422, 500, 503, 504))
     async def localize(
         image: Annotated[UploadFile, File(description="the photo, JPEG or PNG")],
-        model: Annotated[str, Form(description="camera model: SIMPLE_PINHOLE, PINHOLE, "
-                                   "SIMPLE_RADIAL, RADIAL or OPENCV")],
-        width: Annotated[int, Form(description="image width in pixels")],
-        height: Annotated[int, Form(description="image height in pixels")],
-        params: Annotated[str, Form(description="the model's parameters in COLMAP order, "
-                                    "as a JSON list or comma-separated, e.g. "
-                                    "[fx, fy, cx, cy] for PINHOLE")],
+        model: Annotated[str | None, Form(description="camera model: SIMPLE_PINHOLE, "
+                                          "PINHOLE, SIMPLE_RADIAL, RADIAL or OPENCV; leave "
+                                          "it and params out when unknown")] = None,
+        width: Annotated[int | None, Form(description="image width in pixels (the stored "
+                                          "pixels); by default the image's")] = None,
+        height: Annotated[int | None, Form(description="image height in pixels; by default "
+                                           "the image's")] = None,
+        params: Annotated[str | None, Form(description="the model's parameters in COLMAP "
+                                           "order, as a JSON list or comma-separated, e.g. "
+                                           "[fx, fy, cx, cy] for PINHOLE; leave it and "
+                                           "model out to have the focal length estimated")
+                          ] = None,
         name: Annotated[str, Form(max_length=MAX_NAME_LENGTH,
                                   description="a name for the query, echoed")] = "query",
     ) -> LocalizeResponse:
-        """Localize one photo taken with the given camera against the map."""
-        camera = parse_camera(model, width, height, params)
+        """Localize one photo against the map: taken with the given camera, or, with no
+        camera fields, with its focal length estimated (a prior from its EXIF)."""
+        fields = CameraFields(model, width, height, params)
+        fields.check()
         data = await read_upload(image, service.settings.max_image_bytes)
         header = read_header(data, service.settings.max_image_pixels)
+        camera = fields.camera(header.width, header.height)
         job = partial(localize_upload, data=data, header=header, camera=camera, name=name,
                       submitted=time.perf_counter())
         return LocalizeResponse.model_validate(await _run(service, job))
@@ -124,15 +139,16 @@ async def _run(service: Service, job) -> dict[str, Any]:
 
 
 def localize_upload(localizer: Localizer, data: bytes, header: ImageHeader,
-                    camera: Camera, name: str, submitted: float) -> dict[str, Any]:
+                    camera: Camera | UnknownCamera, name: str,
+                    submitted: float) -> dict[str, Any]:
     """Decode and localize on a worker: the ``queries.json`` record plus the map points of
     the inliers. ``seconds`` as ``Localizer.localize_file`` reports them (``read`` is the
     decoding here), plus the wait for the worker (``queue``)."""
     start = time.perf_counter()
     pixels = decode(data, header)
-    check_size(pixels, camera)
+    intrinsics = upload_intrinsics(pixels, camera, data)
     read_seconds = time.perf_counter() - start
-    result = localizer.localize(name, pixels, camera)
+    result = localizer.localize(name, pixels, intrinsics)
     result.seconds = {"queue": start - submitted, "read": read_seconds, **result.seconds,
                       "total": time.perf_counter() - start}
     points = (None if result.inliers is None

@@ -4,18 +4,56 @@
 by commas or spaces (as in a kapture ``sensors.txt`` line), in COLMAP's order for the model.
 Both are read the same way (brackets dropped, split at commas and spaces), so that ``nan``
 or ``inf`` is reported as a non-finite value whichever way it is written.
+
+``model`` and ``params`` come together or not at all: without them the camera is unknown and
+its focal length is estimated (docs/intrinsics.md). ``width`` and ``height`` default to the
+image's size.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from rlocs_core.geometry import CAMERA_MODEL_NUM_PARAMS, Camera
+from rlocs_core.io.intrinsics import UnknownCamera
 from rlocs_core.service.errors import field_error
 
 MAX_SIDE_PX = 100_000  # a bound on width and height that no camera reaches
+
+
+@dataclass(frozen=True)
+class CameraFields:
+    """The camera form fields as sent; None where a field was left out."""
+
+    model: str | None
+    width: int | None
+    height: int | None
+    params: str | None
+
+    def check(self) -> None:
+        """A 422 for what is wrong before the image is read: one of model and params
+        without the other, or a size out of range."""
+        for given, missing in (("model", "params"), ("params", "model")):
+            if getattr(self, given) is not None and getattr(self, missing) is None:
+                raise field_error(missing, f"{missing} is required with {given}; give both, or "
+                                  "leave model and params out to have the focal length "
+                                  "estimated", code="missing_field")
+        for field in ("width", "height"):
+            value = getattr(self, field)
+            if value is not None and not 0 < value <= MAX_SIDE_PX:
+                raise field_error(field, f"{field} is {value}; give the image's {field} in "
+                                  f"pixels (1 to {MAX_SIDE_PX}), or leave it out")
+
+    def camera(self, image_width: int, image_height: int) -> Camera | UnknownCamera:
+        """The camera (the image's size where none is given), or an ``UnknownCamera``."""
+        width = image_width if self.width is None else self.width
+        height = image_height if self.height is None else self.height
+        if self.model is None:
+            return UnknownCamera(width, height)
+        return parse_camera(self.model, width, height, self.params or "")
 
 
 def parse_camera(model: str, width: int, height: int, params: str) -> Camera:

@@ -69,6 +69,37 @@ class InliersRecord(BaseModel):
     point_ids: list[int] = Field(description="the map point each one sees, same order")
 
 
+class CameraRecord(BaseModel):
+    model: str = Field(description="COLMAP camera model")
+    width: int
+    height: int
+    params: list[float] = Field(description="the model's parameters in COLMAP order")
+
+
+class ExifRecord(BaseModel):
+    make: str | None
+    model: str | None
+    focal_length_mm: float | None
+    focal_length_35mm: float | None
+    orientation: int | None = Field(description="EXIF orientation (1-8); not applied: "
+                                    "rlocs localizes the stored pixels")
+
+
+class IntrinsicsRecord(BaseModel):
+    """How the query's camera was had where it was not given as is (docs/intrinsics.md)."""
+
+    source: str = Field(description="scaled (the given camera scaled to the image's size), "
+                        "exif_35mm, exif_sensor_table or default_fov (the focal-length prior "
+                        "of a query without intrinsics)")
+    estimated: bool = Field(description="whether the focal length was estimated with the pose")
+    prior: CameraRecord = Field(description="the camera before estimation (the scaled one "
+                                "for `scaled`)")
+    camera: CameraRecord | None = Field(description="the camera the pose is for (estimated, "
+                                        "or scaled); null where none was estimated")
+    scale: float | None = Field(description="the factor applied to the given camera")
+    exif: ExifRecord | None = Field(description="the EXIF tags read for the prior")
+
+
 class LocalizeResponse(PoseFields):
     """The answer for one uploaded photo: a ``queries.json`` record, plus the inliers' points.
 
@@ -102,6 +133,9 @@ class LocalizeResponse(PoseFields):
         "(0.25 m, 2°) (docs/night.md); null when not localized or when Module IV is off")
     inliers: InliersRecord | None = Field(
         description="the returned pose's inliers; null when not localized")
+    intrinsics: IntrinsicsRecord | None = Field(
+        None, description="the camera used and estimated, where the camera fields were left "
+        "out or were for another size of the image; null where they were used as given")
     inlier_points3d: list[Vector3] | None = Field(
         None, description="the map points (world coordinates, metres) seen by the inliers, "
         "in the same order; null when not localized")

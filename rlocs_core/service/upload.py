@@ -9,13 +9,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from fastapi import UploadFile
 
 from rlocs_core.geometry import Camera
-from rlocs_core.io.images import (
-    looks_complete,  # one definition of "complete" for files and uploads
+from rlocs_core.io.exif import read_exif
+from rlocs_core.io.images import (  # one definition of "complete" and of decoding
+    decode_image,
+    looks_complete,
+)
+from rlocs_core.io.intrinsics import (
+    QueryIntrinsics,
+    UnknownCamera,
+    is_scaled_size,
+    resolve_intrinsics,
 )
 from rlocs_core.service.errors import RequestError, field_error
 
@@ -69,26 +76,35 @@ def read_header(data: bytes, max_pixels: int) -> ImageHeader:
 
 
 def decode(data: bytes, header: ImageHeader) -> np.ndarray:
-    """RGB uint8 pixels, decoded by OpenCV as ``rlocs_core.io.images.read_image`` does."""
+    """RGB uint8 pixels, decoded as ``rlocs_core.io.images.read_image`` decodes a file: the
+    stored pixels, EXIF orientation ignored, so they have the header's size."""
     array = np.frombuffer(data, np.uint8)
     if not looks_complete(array):
         raise _damaged(f"the {header.format} is truncated (its end marker is missing): the "
                        "upload was cut short; send the whole file")
-    image = cv2.imdecode(array, cv2.IMREAD_COLOR)
+    image = decode_image(array)
     if image is None:
         raise _damaged(f"the {header.format} cannot be decoded; it is damaged")
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return image
 
 
-def check_size(pixels: np.ndarray, camera: Camera) -> None:
-    """The intrinsics are in pixels of the camera's size; another size is an error."""
+def upload_intrinsics(pixels: np.ndarray, camera: Camera | UnknownCamera,
+                      data: bytes) -> QueryIntrinsics:
+    """The intrinsics to localize the upload with (``resolve_intrinsics``): the camera
+    fields' camera, scaled where the image is another size of the same aspect ratio, or a
+    prior from the upload's EXIF. Another size is a 422 naming the field."""
     height, width = pixels.shape[:2]
-    for field, actual, declared in (("width", width, camera.width),
-                                    ("height", height, camera.height)):
-        if actual != declared:
-            raise field_error(field, f"the image is {width}x{height} pixels but the camera "
-                              f"fields say {camera.width}x{camera.height}; give the image's "
-                              "own size, with intrinsics for that size")
+    unknown = isinstance(camera, UnknownCamera)
+    declared = (camera.width, camera.height)
+    if declared != (width, height) and (unknown or not is_scaled_size(declared, width, height)):
+        field = "width" if camera.width != width else "height"
+        raise field_error(field, f"the image is {width}x{height} pixels but the camera fields "
+                          f"say {camera.width}x{camera.height}; give the image's own size (or "
+                          "leave width and height out), with intrinsics for that size or "
+                          "for a size of the same aspect ratio")
+    if unknown:
+        return resolve_intrinsics(None, width, height, read_exif(data), "the upload")
+    return resolve_intrinsics(camera, width, height, None, "the upload")
 
 
 def _damaged(message: str) -> RequestError:
