@@ -22,14 +22,11 @@ same pixels (the synthetic street's PNGs are encoded once as JPEG, quality 95, f
 from __future__ import annotations
 
 import argparse
-import shutil
 import statistics
 import tempfile
 from pathlib import Path
 from typing import Any
 
-import cv2
-import numpy as np
 from bench_common import (
     PAPER_THRESHOLDS,
     STRECHA,
@@ -41,54 +38,11 @@ from bench_common import (
     write_results,
 )
 
-from rlocs_core.geometry import Camera
-from rlocs_core.io.exif import ExifCamera, with_exif
-from rlocs_core.io.intrinsics import FULL_FRAME_DIAGONAL_MM
-from rlocs_core.io.sessions import IMAGES_DIR, RECORDS_FILE, SENSORS_FILE, read_session
 from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
+from rlocs_core.testing.query_variants import Variant, focal_px, write_variant
 
-VARIANTS = {"true": None, "none": None, "exif": 1.0, "prior_20pc_off": 1.2}
-
-
-def focal_px(camera: Camera) -> float:
-    """One focal length: the mean of fx and fy."""
-    k = camera.calibration_matrix()
-    return float((k[0, 0] + k[1, 1]) / 2)
-
-
-def write_variant(source: Path, out: Path, variant: str, synthetic: bool) -> Path:
-    """The query session ``source`` as ``variant`` at ``out``."""
-    session = read_session(source, require_poses=False)
-    (out / IMAGES_DIR).mkdir(parents=True)
-    shutil.copy(source / RECORDS_FILE, out / RECORDS_FILE)
-    lines = ["# kapture format: 1.1", "# sensor_id, name, sensor_type, [sensor_params]+"]
-    written: set[str] = set()
-    records = (source / RECORDS_FILE).read_text()
-    for image in session.images:
-        camera, sensor = image.camera, image.key[1]
-        data = image.path.read_bytes()
-        if synthetic:  # the same JPEG pixels for every variant
-            pixels = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
-            data = cv2.imencode(".jpg", pixels, [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
-        factor = VARIANTS[variant]
-        if factor is not None:
-            diagonal = float(np.hypot(camera.width, camera.height))
-            f35 = factor * focal_px(camera) * FULL_FRAME_DIAGONAL_MM / diagonal
-            data = with_exif(data, ExifCamera(make="rlocs", model="benchmark",
-                                              focal_length_35mm=f35))
-        name = Path(image.name).with_suffix(".jpg").as_posix() if synthetic else image.name
-        records = records.replace(f", {image.name}", f", {name}")
-        target = out / IMAGES_DIR / name
-        target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_bytes(data)
-        if sensor not in written:
-            written.add(sensor)
-            params = ([camera.model, camera.width, camera.height, *camera.params]
-                      if variant == "true" else ["UNKNOWN_CAMERA", camera.width, camera.height])
-            lines.append(", ".join([sensor, sensor, "camera", *map(str, params)]))
-    (out / RECORDS_FILE).write_text(records)
-    (out / SENSORS_FILE).write_text("\n".join(lines) + "\n")
-    return out
+VARIANTS = {"true": Variant(unknown=False), "none": Variant(),
+            "exif": Variant(exif_focal=1.0), "prior_20pc_off": Variant(exif_focal=1.2)}
 
 
 def focal_errors(records: list[dict[str, Any]], truth: dict[str, float]) -> list[float]:
@@ -102,7 +56,7 @@ def focal_errors(records: list[dict[str, Any]], truth: dict[str, float]) -> list
     return errors
 
 
-def scene_sets(args: argparse.Namespace, work: Path) -> list[tuple[str, Path, Path, bool]]:
+def scene_sets(args: argparse.Namespace, work: Path) -> list[tuple[str, Path, Path, Path, bool]]:
     """(label, mapping dir, query dir, ground truth, synthetic?) of each scene."""
     sets = [(name, STRECHA / name, False) for name in args.scenes]
     if not args.no_synthetic:
@@ -119,12 +73,12 @@ def scene_sets(args: argparse.Namespace, work: Path) -> list[tuple[str, Path, Pa
 def run_scene(recipe, label: str, mapping: Path, query: Path, truth_file: Path,
               synthetic: bool, work: Path) -> list[dict[str, Any]]:
     map_dir = build_scene_map(recipe, mapping, work / label / "map")
-    session = read_session(query, require_poses=False)
-    truth_focal = {(Path(i.name).with_suffix(".jpg").as_posix() if synthetic else i.name):
-                   focal_px(i.camera) for i in session.images}
     rows = []
-    for variant in VARIANTS:
-        query_dir = write_variant(query, work / label / variant, variant, synthetic)
+    for variant, how in VARIANTS.items():
+        query_dir = work / label / variant
+        cameras = write_variant(query, query_dir, Variant(how.unknown, how.exif_focal,
+                                                          jpeg=synthetic))
+        truth_focal = {name: focal_px(camera) for name, camera in cameras.items()}
         run = localize_with(recipe, map_dir, QuerySet(f"{label}/{variant}", query_dir,
                                                       truth_file),
                             work / label / f"out-{variant}", PAPER_THRESHOLDS)

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from rlocs_core.geometry import Pose, position_error, rotation_error_deg
+from rlocs_core.io.exif import ExifCamera, with_exif
 from rlocs_core.io.sessions import SessionImage, read_session, read_trajectories
 from rlocs_core.localization import Candidate, Failure, Inliers, Localizer, QueryResult
 from rlocs_core.localization.records import Iteration, Uncertainty
@@ -29,6 +30,7 @@ from rlocs_core.service.schemas import (
 )
 from rlocs_core.service.server import BackgroundServer
 from rlocs_core.service.settings import ServiceSettings
+from rlocs_core.testing.query_variants import focal_35mm, focal_px
 
 MAX_IMAGE_BYTES = 1 << 20  # the synthetic PNGs are ~150 kB
 SERVICE_EXTRAS = {"inlier_points3d"}
@@ -297,3 +299,36 @@ def test_unknown_paths_and_methods_answer_json(client):
     assert client.get("/v1/nothing").json()["error"] == "not_found"
     response = client.get("/v1/localize")
     assert response.status_code == 405 and response.json()["error"] == "method_not_allowed"
+
+
+def _phone_jpeg(image: SessionImage, orientation: int | None) -> bytes:
+    """The query as a phone would send it: a JPEG with a 35 mm focal length in its EXIF
+    and, with ``orientation``, a rotation tag."""
+    jpeg = cv2.imencode(".jpg", cv2.imread(str(image.path)),
+                        [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
+    return with_exif(jpeg, ExifCamera(orientation=orientation,
+                                      focal_length_35mm=focal_35mm(image.camera)))
+
+
+def test_an_upload_without_camera_fields_gets_a_pose_and_its_intrinsics(client, small_scene):
+    """No camera fields: the focal length is estimated (its prior from the EXIF), and the
+    answer holds the camera; a rotated twin (EXIF orientation 6) gets the same answer."""
+    images, truth = day_queries(small_scene)
+    image = images[0]
+    answers = []
+    for orientation in (None, 6):
+        response = client.post("/v1/localize", files={
+            "image": ("phone.jpg", _phone_jpeg(image, orientation), "image/jpeg")},
+            data={"name": "phone"})
+        assert response.status_code == 200, response.text
+        answers.append(response.json())
+    plain, turned = answers
+    pose = Pose.from_quaternion(np.array(plain["qvec_wxyz"]), np.array(plain["tvec"]))
+    assert position_error(pose, truth[image.key]) < 0.25
+    assert rotation_error_deg(pose, truth[image.key]) < 2.0
+    intrinsics = plain["intrinsics"]
+    assert intrinsics["source"] == "exif_35mm" and intrinsics["estimated"]
+    assert abs(intrinsics["camera"]["params"][0] / focal_px(image.camera) - 1) < 0.03
+    assert (turned["qvec_wxyz"], turned["tvec"]) == (plain["qvec_wxyz"], plain["tvec"])
+    assert turned["intrinsics"]["camera"] == intrinsics["camera"]
+    assert turned["intrinsics"]["exif"]["orientation"] == 6
