@@ -301,7 +301,7 @@ def test_unknown_paths_and_methods_answer_json(client):
     assert response.status_code == 405 and response.json()["error"] == "method_not_allowed"
 
 
-def _phone_jpeg(image: SessionImage, orientation: int | None) -> bytes:
+def phone_jpeg(image: SessionImage, orientation: int | None) -> bytes:
     """The query as a phone would send it: a JPEG with a 35 mm focal length in its EXIF
     and, with ``orientation``, a rotation tag."""
     jpeg = cv2.imencode(".jpg", cv2.imread(str(image.path)),
@@ -318,7 +318,7 @@ def test_an_upload_without_camera_fields_gets_a_pose_and_its_intrinsics(client, 
     answers = []
     for orientation in (None, 6):
         response = client.post("/v1/localize", files={
-            "image": ("phone.jpg", _phone_jpeg(image, orientation), "image/jpeg")},
+            "image": ("phone.jpg", phone_jpeg(image, orientation), "image/jpeg")},
             data={"name": "phone"})
         assert response.status_code == 200, response.text
         answers.append(response.json())

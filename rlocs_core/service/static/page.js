@@ -45,20 +45,82 @@ async function loadMapInfo() {
   }));
 }
 
-function pickPhoto() {
+// The camera fields are sent only for a known camera: without them the server estimates the
+// focal length (disabled inputs are left out of the form data).
+const CAMERA_FIELDS = ["model", "width", "height", "params"];
+
+function toggleCamera() {
+  const unknown = $("unknown-camera").checked;
+  for (const field of CAMERA_FIELDS) $(field).disabled = unknown;
+}
+
+// The EXIF orientation (1-8) in a JPEG's first bytes; 1 where there is none.
+function exifOrientation(bytes) {
+  const view = new DataView(bytes);
+  if (view.byteLength < 4 || view.getUint16(0) !== 0xffd8) return 1;
+  for (let at = 2; at + 4 <= view.byteLength; at += 2 + view.getUint16(at + 2)) {
+    const marker = view.getUint16(at);
+    if (marker === 0xffda || (marker & 0xff00) !== 0xff00) return 1;  // scan data, or damaged
+    if (marker === 0xffe1 && at + 10 <= view.byteLength &&
+        view.getUint32(at + 4) === 0x45786966) return tiffOrientation(view, at + 10);  // "Exif"
+  }
+  return 1;
+}
+
+function tiffOrientation(view, tiff) {
+  try {
+    const little = view.getUint16(tiff) === 0x4949;  // "II"
+    const ifd = tiff + view.getUint32(tiff + 4, little);
+    for (let i = 0, count = view.getUint16(ifd, little); i < count; i++) {
+      const entry = ifd + 2 + 12 * i;
+      if (view.getUint16(entry, little) === 0x0112) {
+        const value = view.getUint16(entry + 8, little);
+        return value >= 1 && value <= 8 ? value : 1;
+      }
+    }
+  } catch (error) { /* a truncated EXIF block: no orientation */ }
+  return 1;
+}
+
+// The canvas transform that takes the photo as the browser shows it (EXIF orientation
+// applied) back to its stored pixels (w x h): the inverse of each orientation's turn or flip.
+function storedFromShown(orientation, w, h) {
+  return {
+    2: [-1, 0, 0, 1, w, 0], 3: [-1, 0, 0, -1, w, h], 4: [1, 0, 0, -1, 0, h],
+    5: [0, 1, 1, 0, 0, 0], 6: [0, -1, 1, 0, 0, h], 7: [0, -1, -1, 0, w, h],
+    8: [0, 1, -1, 0, w, 0],
+  }[orientation] || [1, 0, 0, 1, 0, 0];
+}
+
+// The photo's stored pixels, as the server localizes them: EXIF orientation is not applied
+// (docs/intrinsics.md), so the size shown and the inliers drawn are the stored pixels'.
+// Browsers apply it whatever they are asked, so the page turns the photo back.
+async function storedPixels(file) {
+  const orientation = exifOrientation(await file.slice(0, 1 << 17).arrayBuffer());
+  const shown = await createImageBitmap(file);
+  const turned = orientation >= 5;
+  const canvas = document.createElement("canvas");
+  canvas.width = turned ? shown.height : shown.width;
+  canvas.height = turned ? shown.width : shown.height;
+  const context = canvas.getContext("2d");
+  context.setTransform(...storedFromShown(orientation, canvas.width, canvas.height));
+  context.drawImage(shown, 0, 0);
+  return canvas;
+}
+
+async function pickPhoto() {
   const file = $("image").files[0];
   photo = null;
   if (!file) return;
-  const image = new Image();
-  image.onload = () => {
-    photo = image;
-    $("width").value = image.naturalWidth;
-    $("height").value = image.naturalHeight;
-    draw([]);
-  };
-  image.onerror = () => showError("The browser cannot show this file; the server may still " +
-                                  "read it.");
-  image.src = URL.createObjectURL(file);
+  try {
+    photo = await storedPixels(file);
+  } catch (error) {
+    showError("The browser cannot show this file; the server may still read it.");
+    return;
+  }
+  $("width").value = photo.width;
+  $("height").value = photo.height;
+  draw([]);
 }
 
 // Keypoints are in COLMAP's convention (centre of the top-left pixel at 0.5, 0.5), which is
@@ -66,8 +128,8 @@ function pickPhoto() {
 function draw(keypoints) {
   const canvas = $("view");
   if (!photo) return;
-  canvas.width = photo.naturalWidth;
-  canvas.height = photo.naturalHeight;
+  canvas.width = photo.width;
+  canvas.height = photo.height;
   const context = canvas.getContext("2d");
   context.drawImage(photo, 0, 0);
   context.fillStyle = INLIER_COLOUR;
@@ -102,6 +164,14 @@ function showResult(record) {
     ["translation (m)", vector(record.tvec, 4)],
     ["camera centre (m)", vector(record.center, 4)],
     ["inliers", String(record.num_inliers)],
+  ]);
+  const intrinsics = record.intrinsics;
+  const camera = intrinsics ? intrinsics.camera : null;
+  fillRows($("camera").tBodies[0], [
+    ["source", intrinsics ? intrinsics.source : "given"],
+    ["estimated", intrinsics && intrinsics.estimated ? "yes" : "no"],
+    ["model", camera ? camera.model : "as given"],
+    ["parameters", camera ? vector(camera.params, 4) : "as given"],
   ]);
   fillRows($("retrieved").tBodies[0], record.candidates.map((c) => [
     String(c.rank + 1), c.name, c.similarity.toFixed(3), String(c.num_matches),
@@ -141,6 +211,7 @@ async function localize(event) {
 
 document.addEventListener("DOMContentLoaded", () => {
   $("image").addEventListener("change", pickPhoto);
+  $("unknown-camera").addEventListener("change", toggleCamera);
   $("token").addEventListener("change", loadMapInfo);
   $("localize-form").addEventListener("submit", localize);
   loadMapInfo().catch((error) => { $("map-info").textContent = `No map: ${error}`; });
