@@ -157,7 +157,11 @@ def test_queries_without_intrinsics_are_localized_with_their_focal_length(
         assert position_error(pose, truth[keys[record["name"]]]) < 0.25
         assert rotation_error_deg(pose, truth[keys[record["name"]]]) < 2.0
     ltvl = (tmp_path / "out" / "results_ltvl.txt").read_text().splitlines()
-    assert len(ltvl) == len(records)
+    cameras_file = (tmp_path / "out" / "results_ltvl_cameras.txt").read_text().splitlines()[1:]
+    assert [line.split()[0] for line in cameras_file] == [line.split()[0] for line in ltvl]
+    for line, record in zip(cameras_file, records, strict=True):
+        assert line.split()[1:4] == ["SIMPLE_RADIAL", "320", "240"]
+        assert [float(v) for v in line.split()[4:]] == record["intrinsics"]["camera"]["params"]
 
 
 def test_a_tagged_jpeg_is_localized_as_its_untagged_twin(small_scene, small_map, tmp_path):

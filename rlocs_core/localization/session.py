@@ -30,6 +30,7 @@ from rlocs_core.execution.outputs import (
 )
 from rlocs_core.execution.tasks import Task
 from rlocs_core.geometry import Pose
+from rlocs_core.io.intrinsics import camera_json
 from rlocs_core.io.sessions import (
     RecordKey,
     Session,
@@ -45,6 +46,7 @@ from rlocs_core.registry.recipes import load_recipe, recipe_snapshot
 
 TRAJECTORIES = "trajectories.txt"
 LTVL_RESULTS = "results_ltvl.txt"
+LTVL_CAMERAS = "results_ltvl_cameras.txt"  # the camera of each pose of LTVL_RESULTS
 QUERY_RECORDS = "queries.json"
 SUMMARY = "localization.json"
 JOURNAL_SUFFIX = ".journal.jsonl"
@@ -239,6 +241,22 @@ def _resumed(journal: Journal, session: Session) -> list[RecordedQuery | None]:
     return results
 
 
+def ltvl_cameras(run: LocalizationRun) -> str:
+    """``name MODEL width height params...`` for each localized query, in the order of
+    ``results_ltvl.txt``: the session's camera, or the one scaled or estimated for it."""
+    lines = ["# name, then the COLMAP camera its pose in results_ltvl.txt is for: "
+             "MODEL WIDTH HEIGHT PARAMS..."]
+    for image, result in zip(run.session.images, run.results, strict=True):
+        if result.cam_from_world is None:
+            continue
+        intrinsics = result.to_json()["intrinsics"]
+        camera = (camera_json(image.camera) if intrinsics is None or intrinsics["camera"] is None
+                  else intrinsics["camera"])
+        lines.append(" ".join([result.name, camera["model"], str(camera["width"]),
+                               str(camera["height"]), *(repr(float(v)) for v in camera["params"])]))
+    return "\n".join(lines) + "\n"
+
+
 def write_results(run: LocalizationRun, out: Path, snapshot: dict[str, Any], map_dir: Path):
     kcsv.trajectories_to_file(str(out / TRAJECTORIES), trajectories_to_kapture(run.estimates))
     lines = []
@@ -247,6 +265,7 @@ def write_results(run: LocalizationRun, out: Path, snapshot: dict[str, Any], map
             q, t = result.cam_from_world.quaternion, result.cam_from_world.translation
             lines.append(" ".join([result.name, *(f"{v:.10f}" for v in (*q, *t))]))
     write_text(out / LTVL_RESULTS, "\n".join(lines) + ("\n" if lines else ""))
+    write_text(out / LTVL_CAMERAS, ltvl_cameras(run))
     write_json(out / QUERY_RECORDS, [r.to_json() for r in run.results])
     write_text(out / "recipe.yaml", snapshot_to_yaml(snapshot))
     write_json(out / SUMMARY, {
