@@ -24,7 +24,10 @@ from rlocs_core.io.intrinsics import (
     resolve_intrinsics,
 )
 from rlocs_core.io.sessions import read_session, read_trajectories
+from rlocs_core.localization.session import localize_session
+from rlocs_core.mapping import build_map
 from rlocs_core.registry.discovery import default_registry
+from rlocs_core.registry.recipes import load_recipe
 from rlocs_core.service.upload import decode, read_header
 from rlocs_core.testing.query_variants import Variant, focal_px, write_variant
 
@@ -213,3 +216,56 @@ def test_strecha_queries_without_intrinsics_are_localized(strecha_cache, tmp_pat
     errors = [abs(r["intrinsics"]["camera"]["params"][0] / focal_px(cameras[r["name"]]) - 1)
               for r in records]
     assert np.median(errors) < 0.02
+
+
+@pytest.fixture(scope="module")
+def fountain_map(strecha_cache, tmp_path_factory):
+    """The default map of fountain-P11, for the distorted queries below."""
+    scene = strecha_scene("fountain-P11")
+    out = tmp_path_factory.mktemp("fountain") / "map"
+    build_map(load_recipe(DEFAULT_RECIPE), scene / "mapping", out, strecha_cache,
+              show_progress=False)
+    return out
+
+
+DISTORTIONS = [("SIMPLE_RADIAL", (-0.08,)), ("RADIAL", (-0.08, 0.02)),
+               ("OPENCV", (-0.08, 0.02, 0.001, -0.0005))]
+
+
+def _strecha_errors(map_dir, variant: Variant, out) -> tuple[list[dict], list[tuple]]:
+    """Localize fountain-P11's queries written as ``variant``: their records (each with
+    its true camera as ``true_camera``) and their (position, rotation) errors."""
+    scene = strecha_scene("fountain-P11")
+    query = out / "query"
+    cameras = write_variant(scene / "query", query, variant)
+    truth = read_trajectories(scene / "ground_truth" / "trajectories.txt")
+    run = localize_session(load_recipe(DEFAULT_RECIPE), map_dir, query, out / "run",
+                           show_progress=False)
+    errors = [(position_error(run.estimates[i.key], truth[i.key]),
+               rotation_error_deg(run.estimates[i.key], truth[i.key]))
+              for i in run.session.images]
+    records = json.loads((out / "run" / "queries.json").read_text())
+    return [{**r, "true_camera": cameras[r["name"]]} for r in records], errors
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("model", "terms"), DISTORTIONS, ids=[d[0] for d in DISTORTIONS])
+def test_distorted_queries_with_their_distortion_given_are_as_accurate(
+        fountain_map, tmp_path, model, terms):
+    """Strecha queries resampled through a distorting lens, localized with that camera:
+    as accurate as the PINHOLE originals (test_strecha.py's bar, 1 cm median)."""
+    _, errors = _strecha_errors(fountain_map, Variant(unknown=False, distortion=(model, terms)),
+                                tmp_path)
+    assert all(p < 0.25 and r < 2.0 for p, r in errors)
+    assert np.median([p for p, _ in errors]) < 0.01
+
+
+@pytest.mark.slow
+def test_a_distorted_query_without_intrinsics_gets_its_radial_term(fountain_map, tmp_path):
+    records, errors = _strecha_errors(
+        fountain_map, Variant(distortion=("SIMPLE_RADIAL", (-0.08,))), tmp_path)
+    assert all(p < 0.25 and r < 2.0 for p, r in errors)
+    for record in records:
+        focal, _, _, radial = record["intrinsics"]["camera"]["params"]
+        assert abs(focal / focal_px(record["true_camera"]) - 1) < 0.02
+        assert abs(radial - -0.08) < 0.02, radial
