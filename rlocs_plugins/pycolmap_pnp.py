@@ -25,7 +25,7 @@ class PycolmapPnPParams(BaseModel):
         True, description="with the focal length unknown (solve_focal), refine a "
         "SIMPLE_RADIAL camera's radial term too")
     principal_point_min_inliers: int | None = Field(
-        200, ge=MIN_CORRESPONDENCES, description="with the focal length unknown, refine the "
+        1000, ge=MIN_CORRESPONDENCES, description="with the focal length unknown, refine the "
         "principal point too (a bundle adjustment of the camera, points fixed) when the pose "
         "has at least this many inliers; null: keep it at the image centre")
     principal_point_max_shift: float = Field(

@@ -120,9 +120,10 @@ def test_a_mapping_session_needs_intrinsics(small_scene, tmp_path):
 def test_the_solver_estimates_focal_length_and_principal_point():
     rng = np.random.default_rng(0)
     truth = Camera("SIMPLE_RADIAL", 1536, 1024, (1380.0, 760.6, 503.7, 0.0))
-    points_cam = np.column_stack([rng.uniform(-4, 4, 400), rng.uniform(-3, 3, 400),
-                                  rng.uniform(5, 15, 400)])
-    pixels = truth.project(points_cam) + rng.normal(0, 0.5, (400, 2))
+    # Enough inliers for the principal point to be refined (principal_point_min_inliers).
+    points_cam = np.column_stack([rng.uniform(-4, 4, 1500), rng.uniform(-3, 3, 1500),
+                                  rng.uniform(5, 15, 1500)])
+    pixels = truth.project(points_cam) + rng.normal(0, 0.5, (1500, 2))
     pixels[:100] = rng.uniform(0, 1024, (100, 2))  # outliers
     pose = Pose(np.eye(3), np.array([0.2, -0.1, 0.5]))
     solver = default_registry().create("pose_solver", "pycolmap_lo_ransac", {})
@@ -133,6 +134,10 @@ def test_the_solver_estimates_focal_length_and_principal_point():
     assert abs(cx - 760.6) < 2.0 and abs(cy - 503.7) < 2.0
     assert estimate.inlier_mask[100:].mean() > 0.95
     assert position_error(estimate.cam_from_world, pose) < 0.05
+    # With few inliers the principal point stays at the prior's, the image centre.
+    few = solver.solve_focal(pixels[:400], pose.inverse().transform(points_cam[:400]), prior)
+    assert few.camera.params[1:3] == (768.0, 512.0)
+    assert abs(few.camera.params[0] - 1380.0) / 1380.0 < 0.02
 
 
 def _localize(query, map_dir, out) -> list[dict]:
