@@ -162,23 +162,28 @@ def test_camera_to_world_mapping_poses_are_caught(small_scene, tmp_path, capsys)
                           str(scene / "mapping" / "sensors" / "trajectories.txt"))
 
 
-def halve_images(session: Path, count: int | None = None) -> list[Path]:
-    """Scale images of a session to half size, as a user who resized them would."""
+def halve_images(session: Path, count: int | None = None,
+                 fy: float = 0.5) -> list[Path]:
+    """Scale images of a session to half size (by ``fy`` in height), as a user who resized
+    them would."""
     images = sorted((session / "sensors" / "records_data").iterdir())[:count]
     for image in images:
         pixels = cv2.imread(str(image))
-        cv2.imwrite(str(image), cv2.resize(pixels, None, fx=0.5, fy=0.5))
+        cv2.imwrite(str(image), cv2.resize(pixels, None, fx=0.5, fy=fy))
     return images
 
 
-def test_query_images_smaller_than_their_camera(small_scene, small_map, tmp_path, capsys):
+def test_query_images_of_another_aspect_ratio_than_their_camera(small_scene, small_map,
+                                                                tmp_path, capsys):
+    """A query of another aspect ratio than its camera's is an error; one of the same (a
+    halved image) is localized with its camera scaled (tests/test_intrinsics.py)."""
     scene = copy_scene(small_scene, tmp_path)
-    (image,) = halve_images(scene / "query_day", 1)
+    (image,) = halve_images(scene / "query_day", 1, fy=0.75)
     out = tmp_path / "loc"
     code = main(["--quiet", "localize", str(DEFAULT_RECIPE), "--map", str(small_map),
                  "--query", str(scene / "query_day"), "--out", str(out)])
-    assert_failed_cleanly(code, capsys, out, str(image), "160x120 pixels", "camera in "
-                          "sensors.txt is 320x240")
+    assert_failed_cleanly(code, capsys, out, str(image), "160x180 pixels", "its camera is "
+                          "320x240, another aspect ratio")
 
 
 def test_mapping_image_smaller_than_its_camera(small_scene, tmp_path, capsys):

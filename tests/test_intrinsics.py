@@ -13,6 +13,8 @@ import pytest
 from rlocs_core.cli.main import main
 from rlocs_core.errors import InputError
 from rlocs_core.geometry import Camera, Pose, position_error, rotation_error_deg
+from rlocs_core.html_report.analysis import analyse
+from rlocs_core.html_report.discover import discover
 from rlocs_core.io.exif import ExifCamera, read_exif, with_exif
 from rlocs_core.io.images import decode_image, read_image
 from rlocs_core.io.intrinsics import (
@@ -274,3 +276,18 @@ def test_a_distorted_query_without_intrinsics_gets_its_radial_term(fountain_map,
         focal, _, _, radial = record["intrinsics"]["camera"]["params"]
         assert abs(focal / focal_px(record["true_camera"]) - 1) < 0.02
         assert abs(radial - -0.08) < 0.02, radial
+
+
+def test_the_report_of_a_run_without_intrinsics_uses_the_estimated_camera(
+        small_scene, small_map, tmp_path):
+    query, run = tmp_path / "query", tmp_path / "run"
+    write_variant(small_scene / "query_day", query, Variant(jpeg=True))
+    _localize(query, small_map, run / "localization")
+    assert main(["--quiet", "evaluate", str(run / "localization"), "--ground-truth",
+                 str(small_scene / "ground_truth" / "query_day" / "trajectories.txt"),
+                 "--query", str(query), "--out", str(run)]) == 0
+    analysis = analyse(discover(run)[0])
+    for record in analysis.entry.records:
+        camera = analysis.query_camera(record["name"])
+        assert camera.model == "SIMPLE_RADIAL"
+        assert list(camera.params) == record["intrinsics"]["camera"]["params"]

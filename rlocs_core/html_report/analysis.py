@@ -18,6 +18,7 @@ from rlocs_core.errors import InputError
 from rlocs_core.evaluation.recall import Evaluation, evaluate
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.html_report.discover import MANIFEST, RunEntry, read_json
+from rlocs_core.io.intrinsics import UnknownCamera
 from rlocs_core.io.sessions import Session, read_session, read_trajectories
 
 # A retrieved image "sees the query's area" when at least this share of its map points
@@ -105,9 +106,18 @@ class RunAnalysis:
     notes: list[str]
 
     def query_camera(self, name: str) -> Camera | None:
+        """The query's camera: the session's, or the one estimated for a query without
+        intrinsics (None where there is neither)."""
         if self.session is None:
             return None
-        return next((i.camera for i in self.session.images if i.name == name), None)
+        camera = next((i.camera for i in self.session.images if i.name == name), None)
+        if not isinstance(camera, UnknownCamera):
+            return camera
+        record = next((r for r in self.entry.records if r["name"] == name), {})
+        estimated = (record.get("intrinsics") or {}).get("camera")
+        return None if estimated is None else Camera(
+            estimated["model"], estimated["width"], estimated["height"],
+            tuple(estimated["params"]))
 
     def query_image(self, name: str) -> Path | None:
         if self.session is None:
@@ -120,7 +130,8 @@ def analyse(entry: RunEntry) -> RunAnalysis:
     notes: list[str] = []
     session = None
     if entry.query_dir is not None and entry.query_dir.is_dir():
-        session = read_session(entry.query_dir, require_poses=False, check_images=False)
+        session = read_session(entry.query_dir, require_poses=False, check_images=False,
+                               allow_unknown_cameras=True)
     else:
         notes.append(f"the query session {entry.query_dir} is gone: no images, no errors")
     truth: dict[str, Pose] = {}

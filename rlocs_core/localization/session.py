@@ -249,7 +249,7 @@ def ltvl_cameras(run: LocalizationRun) -> str:
     for image, result in zip(run.session.images, run.results, strict=True):
         if result.cam_from_world is None:
             continue
-        intrinsics = result.to_json()["intrinsics"]
+        intrinsics = result.to_json().get("intrinsics")  # absent from older journals
         camera = (camera_json(image.camera) if intrinsics is None or intrinsics["camera"] is None
                   else intrinsics["camera"])
         lines.append(" ".join([result.name, camera["model"], str(camera["width"]),
