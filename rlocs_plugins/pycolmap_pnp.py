@@ -78,19 +78,21 @@ class PycolmapPoseSolver(PoseSolver):
         pose = answer["cam_from_world"]
         minimum = self.params.principal_point_min_inliers
         if minimum is not None and np.count_nonzero(inliers) >= minimum:
-            pose = self._with_principal_point(estimated, pose, points2d[inliers],
-                                              points3d[inliers])
+            pose = self._with_principal_point(estimated, pose, np.asarray(points2d)[inliers],
+                                              np.asarray(points3d)[inliers],
+                                              refinement.refine_extra_params)
         return PoseEstimate(Pose.from_pycolmap(pose), inliers,
                             Camera(camera.model, camera.width, camera.height,
                                    tuple(float(v) for v in estimated.params)))
 
     def _with_principal_point(self, camera: pycolmap.Camera, pose: pycolmap.Rigid3d,
-                              points2d: np.ndarray, points3d: np.ndarray) -> pycolmap.Rigid3d:
+                              points2d: np.ndarray, points3d: np.ndarray,
+                              refine_extra: bool) -> pycolmap.Rigid3d:
         """The pose after refining ``camera`` (in place: focal length, principal point,
-        extra params) with it on the inliers; both unchanged where the principal point
-        lands implausibly far from the image centre."""
+        and the extra params with ``refine_extra``) with it on the inliers; both unchanged
+        where the principal point lands implausibly far from the image centre."""
         adjusted, adjusted_pose = adjust_intrinsics(camera, pose, points2d, points3d,
-                                                    self.params.estimate_radial)
+                                                    refine_extra)
         shift = np.abs(np.array([adjusted.principal_point_x, adjusted.principal_point_y]) -
                        [camera.width / 2, camera.height / 2])
         if np.all(shift <= self.params.principal_point_max_shift *

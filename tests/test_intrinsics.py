@@ -291,3 +291,14 @@ def test_the_report_of_a_run_without_intrinsics_uses_the_estimated_camera(
         camera = analysis.query_camera(record["name"])
         assert camera.model == "SIMPLE_RADIAL"
         assert list(camera.params) == record["intrinsics"]["camera"]["params"]
+
+
+def test_a_solver_that_cannot_estimate_a_focal_length_refuses_such_a_query(
+        small_scene, small_map, tmp_path, capsys):
+    query = tmp_path / "query"
+    write_variant(small_scene / "query_day", query, Variant())
+    code = main(["--quiet", "localize", str(DEFAULT_RECIPE), "--map", str(small_map),
+                 "--query", str(query), "--out", str(tmp_path / "out"),
+                 "--set", "pose_solver.plugin=opencv_ransac"])
+    assert code != 0 and not (tmp_path / "out").exists()
+    assert "opencv_ransac cannot estimate a focal length" in capsys.readouterr().err
