@@ -76,8 +76,8 @@ class Refiner:
         return RefinementOutcome(best, start_uncertainty, best_uncertainty, iterations)
 
     def _certain(self, uncertainty: Uncertainty) -> bool:
-        """Whether the spread is within ``certain``: on such a pose an iteration moves it by
-        less than a millimetre (docs/benchmarks.md, "Query profile"), at the cost of a KNN,
+        """Whether the spread is within ``certain``: an iteration moves such a pose by a few
+        millimetres either way (docs/benchmarks.md, "Query profile"), at the cost of a KNN,
         a PnP and a Monte-Carlo run."""
         bounds = self.settings.certain
         return bounds is not None and (uncertainty.position_m <= bounds.position_m
