@@ -14,32 +14,26 @@ from typing import ClassVar
 
 import cv2
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from rlocs_core.execution.substeps import substep
 from rlocs_core.interfaces import GlobalDescriptor
 from rlocs_plugins.image_ops import root_sift, to_grey
-from rlocs_plugins.vlad_codebook import DescriptorReservoir, VladCodebook
+from rlocs_plugins.vlad_codebook import DescriptorReservoir, VladCodebook, VladParams
 
 # OpenCV's SIFT descriptor spans 4 cells of 1.5 * KeyPoint.size pixels each (octave 0).
 SIFT_DESCRIPTOR_WIDTH_PER_SIZE = 6.0
 
 
-class DenseVladParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class DenseVladParams(VladParams):
+    """The dense grid's settings beside the codebook's (``VladParams``)."""
 
-    clusters: int = Field(64, ge=2, description="codebook size K; the descriptor has K*128 dims")
     image_max_side: int = Field(640, ge=64, description="images are downscaled to this first")
     grid_step_px: int = Field(8, ge=1, description="spacing of the dense grid")
     patch_sizes_px: list[float] = Field(
         default_factory=lambda: [16.0, 24.0, 32.0], min_length=1,
         description="widths of the 4x4-cell SIFT descriptor sampled at every grid point",
     )
-    power: float = Field(0.5, gt=0.0, le=1.0, description="signed power normalisation exponent")
-    max_fit_descriptors: int = Field(
-        200_000, ge=1000, description="k-means runs on a uniform sample of this many dense "
-        "descriptors of the mapping images (a streamed reservoir)")
-    seed: int = 0
 
 
 class DenseVLAD(GlobalDescriptor):
@@ -55,8 +49,7 @@ class DenseVLAD(GlobalDescriptor):
     def __init__(self, params: DenseVladParams | None = None) -> None:
         super().__init__(params)
         self._sift = cv2.SIFT_create()
-        self._codebook = VladCodebook(self.name, self.params.clusters, self.params.power,
-                                      self.params.seed)
+        self._codebook = VladCodebook(self.name, self.params)
 
     def dense_sift(self, image: np.ndarray) -> np.ndarray:
         """(N, 128) uint8 SIFT on the dense grid: OpenCV's values are whole numbers 0..255,

@@ -9,23 +9,15 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
 from rlocs_core.errors import InputError
 from rlocs_core.features import Features
 from rlocs_core.interfaces import GlobalDescriptor
-from rlocs_plugins.vlad_codebook import DescriptorReservoir, VladCodebook
+from rlocs_plugins.vlad_codebook import DescriptorReservoir, VladCodebook, VladParams
 
 
-class LocalVladParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    clusters: int = Field(64, ge=2, description="codebook size K; the descriptor has K*D dims")
-    power: float = Field(0.5, gt=0.0, le=1.0, description="signed power normalisation exponent")
-    max_fit_descriptors: int = Field(
-        200_000, ge=1000, description="k-means runs on a uniform sample of this many local "
-        "descriptors of the mapping images (a streamed reservoir)")
-    seed: int = 0
+class LocalVladParams(VladParams):
+    """The codebook's settings: ``VladParams``."""
 
 
 class LocalFeatureVLAD(GlobalDescriptor):
@@ -38,8 +30,7 @@ class LocalFeatureVLAD(GlobalDescriptor):
 
     def __init__(self, params: LocalVladParams | None = None) -> None:
         super().__init__(params)
-        self._codebook = VladCodebook(self.name, self.params.clusters, self.params.power,
-                                      self.params.seed)
+        self._codebook = VladCodebook(self.name, self.params)
 
     def fit_features(self, features: Iterable[Features]) -> None:
         reservoir = DescriptorReservoir(self.params.max_fit_descriptors, self.params.seed)

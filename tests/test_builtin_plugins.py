@@ -12,7 +12,7 @@ from rlocs_plugins.mnn_matcher import MnnParams, MutualNearestNeighbourMatcher
 from rlocs_plugins.opencv_pnp import OpenCVPnPSolver
 from rlocs_plugins.pycolmap_pnp import PycolmapPoseSolver
 from rlocs_plugins.sift import OpenCVSift, SiftParams
-from rlocs_plugins.vlad_codebook import DescriptorReservoir, VladCodebook
+from rlocs_plugins.vlad_codebook import DescriptorReservoir, VladCodebook, VladParams
 
 
 def test_sift_keypoints_are_in_colmap_pixel_convention():
@@ -103,7 +103,7 @@ def test_vlad_residual_sums_equal_a_dense_one_hot_product():
     rows = np.random.default_rng(0).random((500, 16), dtype=np.float32)
     reservoir = DescriptorReservoir(1000, seed=0)
     reservoir.add(rows)
-    codebook = VladCodebook("test", clusters=8, power=0.5, seed=0)
+    codebook = VladCodebook("test", VladParams(clusters=8))
     codebook.fit(reservoir)
     assignment = np.linalg.norm(rows[:, None] - codebook.centroids[None], axis=2).argmin(axis=1)
     one_hot = np.eye(8, dtype=np.float64)[assignment]

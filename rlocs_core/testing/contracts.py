@@ -7,6 +7,7 @@ A broken contract raises ``ContractError`` explicitly, so the checks hold under
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable, Iterator
 from typing import Any, get_args
 
 import numpy as np
@@ -142,22 +143,9 @@ def check_matcher(plugin: Matcher, features: Features) -> None:
 def check_global_descriptor(plugin: GlobalDescriptor) -> None:
     """Unit (D,) float32 vectors that retrieve a shifted image; fitted state round-trips."""
     images = [textured_image(seed) for seed in range(4)]
-    if plugin.requires_fit:
-        plugin.fit(iter(images))
-    vectors = np.stack([plugin.describe(image) for image in images])
-    _require(vectors.dtype == np.float32 and vectors.ndim == 2,
-             f"descriptors must be (D,) float32, got {vectors.dtype} {vectors.shape[1:]}")
-    _require_close(np.linalg.norm(vectors, axis=1), np.ones(len(vectors)),
-                   "descriptors must be L2-normalised", atol=1e-4)
-    shifted = np.roll(images[0], 7, axis=1)
-    similarity = vectors @ plugin.describe(shifted)
-    _require(similarity.argmax() == 0, "a shifted image must be most similar to its original")
-    state = plugin.state()
-    if plugin.requires_fit:
-        fresh = type(plugin)(plugin.params)
-        fresh.load_state(state)
-        _require_close(fresh.describe(images[1]), vectors[1],
-                       "a fresh instance with the saved state must describe alike", atol=1e-5)
+    _check_descriptions(plugin, images, np.roll(images[0], 7, axis=1),
+                        lambda target, inputs: target.fit(inputs),
+                        lambda target, image: target.describe(image))
 
 
 def check_feature_global_descriptor(plugin: GlobalDescriptor,
@@ -167,20 +155,31 @@ def check_feature_global_descriptor(plugin: GlobalDescriptor,
     vectors that retrieve a shifted image; fitted state round-trips."""
     _require(plugin.aggregates_local_features, "pixel descriptors run check_global_descriptor")
     features = [local_feature.extract(textured_image(seed)) for seed in range(4)]
+    shifted = local_feature.extract(np.roll(textured_image(0), 7, axis=1))
+    _check_descriptions(plugin, features, shifted,
+                        lambda target, inputs: target.fit_features(inputs),
+                        lambda target, image_features: target.describe_features(image_features))
+
+
+def _check_descriptions(plugin: GlobalDescriptor, inputs: list[Any], shifted: Any,
+                        fit: Callable[[GlobalDescriptor, Iterator[Any]], None],
+                        describe: Callable[[GlobalDescriptor, Any], np.ndarray]) -> None:
+    """What both global-descriptor contracts check, on images or on their features: the
+    fit (where required), unit (D,) float32 vectors, the shifted first input most similar
+    to it, and a fresh instance with the saved state describing alike."""
     if plugin.requires_fit:
-        plugin.fit_features(iter(features))
-    vectors = np.stack([plugin.describe_features(f) for f in features])
+        fit(plugin, iter(inputs))
+    vectors = np.stack([describe(plugin, item) for item in inputs])
     _require(vectors.dtype == np.float32 and vectors.ndim == 2,
              f"descriptors must be (D,) float32, got {vectors.dtype} {vectors.shape[1:]}")
     _require_close(np.linalg.norm(vectors, axis=1), np.ones(len(vectors)),
                    "descriptors must be L2-normalised", atol=1e-4)
-    shifted = local_feature.extract(np.roll(textured_image(0), 7, axis=1))
-    _require((vectors @ plugin.describe_features(shifted)).argmax() == 0,
+    _require((vectors @ describe(plugin, shifted)).argmax() == 0,
              "a shifted image must be most similar to its original")
     if plugin.requires_fit:
         fresh = type(plugin)(plugin.params)
         fresh.load_state(plugin.state())
-        _require_close(fresh.describe_features(features[1]), vectors[1],
+        _require_close(describe(fresh, inputs[1]), vectors[1],
                        "a fresh instance with the saved state must describe alike", atol=1e-5)
 
 
