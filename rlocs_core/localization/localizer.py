@@ -76,6 +76,21 @@ def _rebuilt(plugins: T) -> T:
     return None if plugins is None else PluginBlueprint.of(plugins).build()
 
 
+class StageClock:
+    """Runs a pipeline step and adds its wall seconds to its stage's (a stage may be timed
+    in several pieces); the step is a ``substep`` of that name for the query profile."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    def __call__(self, stage: str, step: Callable[[], T]) -> T:
+        clock = time.perf_counter()
+        with substep(stage):
+            value = step()
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + time.perf_counter() - clock
+        return value
+
+
 class Localizer:
     """Localizes query images against one map with one recipe's components.
 
@@ -162,16 +177,8 @@ class Localizer:
         camera = intrinsics.camera
         check_image_size(pixels, camera, name)
         self._check_solver(intrinsics)
-        seconds: dict[str, float] = {}
+        timed = StageClock()
         steps: list[str] = []
-
-        def timed(stage: str, step: Callable[[], T]) -> T:
-            clock = time.perf_counter()
-            with substep(stage):
-                value = step()
-            seconds[stage] = seconds.get(stage, 0.0) + time.perf_counter() - clock
-            return value
-
         feature = self.escalation.feature_for(pixels, steps, timed)
         query = self._query(name, pixels, intrinsics, feature, timed)
         if descriptor is None:
@@ -186,7 +193,7 @@ class Localizer:
             candidates, coarse = self.escalation.escalate(query, descriptor, candidates, coarse,
                                                           steps, timed)
         result = QueryResult(name, None, coarse.failure, candidates, coarse.reranked,
-                             coarse.winning_cluster, seconds=seconds, escalation=steps,
+                             coarse.winning_cluster, seconds=timed.seconds, escalation=steps,
                              intrinsics=intrinsics)
         if coarse.fit is not None:
             self._finish(result, query, coarse.fit, timed)
