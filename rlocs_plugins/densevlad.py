@@ -10,7 +10,7 @@ from __future__ import annotations
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import cv2
 import numpy as np
@@ -18,6 +18,7 @@ from pydantic import Field
 
 from rlocs_core.execution.substeps import substep
 from rlocs_core.interfaces import GlobalDescriptor
+from rlocs_plugins.dense_sift import dense_sift_grid
 from rlocs_plugins.image_ops import root_sift, to_grey
 from rlocs_plugins.vlad_codebook import DescriptorReservoir, VladCodebook, VladParams
 
@@ -33,6 +34,11 @@ class DenseVladParams(VladParams):
     patch_sizes_px: list[float] = Field(
         default_factory=lambda: [16.0, 24.0, 32.0], min_length=1,
         description="widths of the 4x4-cell SIFT descriptor sampled at every grid point",
+    )
+    dense_sift: Literal["opencv", "histograms"] = Field(
+        "opencv", description="opencv: OpenCV's SIFT.compute at every grid point; histograms: "
+        "whole-image gradient histograms sampled at the grid (rlocs_plugins/dense_sift.py), "
+        "several times faster, other values: a map's codebook fits one of them only",
     )
 
 
@@ -62,6 +68,8 @@ class DenseVLAD(GlobalDescriptor):
         margin = max(self.params.patch_sizes_px) / 2
         ys = np.arange(margin, grey.shape[0] - margin, step)
         xs = np.arange(margin, grey.shape[1] - margin, step)
+        if self.params.dense_sift == "histograms":
+            return dense_sift_grid(grey, xs, ys, self.params.patch_sizes_px)
         keypoints = [
             cv2.KeyPoint(float(x), float(y), width / SIFT_DESCRIPTOR_WIDTH_PER_SIZE)
             for width in self.params.patch_sizes_px for y in ys for x in xs

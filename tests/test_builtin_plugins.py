@@ -7,6 +7,7 @@ import pytest
 from rlocs_core.errors import InputError
 from rlocs_core.features import Features
 from rlocs_core.testing import check_pose_solver, textured_image
+from rlocs_plugins.dense_sift import dense_sift_grid
 from rlocs_plugins.densevlad import DenseVLAD, DenseVladParams
 from rlocs_plugins.mnn_matcher import MnnParams, MutualNearestNeighbourMatcher
 from rlocs_plugins.opencv_pnp import OpenCVPnPSolver
@@ -89,16 +90,6 @@ def test_mnn_max_distance_drops_far_pairs():
     assert len(close.match(features_of(a), features_of(b))) == 0
 
 
-def test_densevlad_retrieves_the_overlapping_view():
-    base = cv2.resize(textured_image(5, 480, 640), (640, 480))
-    views = [base[:, :400], base[:, 240:], textured_image(9, 480, 400)]
-    descriptor = DenseVLAD(DenseVladParams(clusters=16))
-    descriptor.fit(iter(views))
-    query = descriptor.describe(base[:, 40:440])
-    similarity = np.array([descriptor.describe(v) @ query for v in views])
-    assert similarity.argmax() == 0
-
-
 def test_vlad_residual_sums_equal_a_dense_one_hot_product():
     rows = np.random.default_rng(0).random((500, 16), dtype=np.float32)
     reservoir = DescriptorReservoir(1000, seed=0)
@@ -109,6 +100,28 @@ def test_vlad_residual_sums_equal_a_dense_one_hot_product():
     one_hot = np.eye(8, dtype=np.float64)[assignment]
     expected = one_hot.T @ rows - one_hot.sum(axis=0)[:, None] * codebook.centroids
     np.testing.assert_allclose(codebook.residual_sums(rows, assignment), expected, atol=1e-4)
+
+
+@pytest.mark.parametrize("dense_sift", ["opencv", "histograms"])
+def test_densevlad_retrieves_the_overlapping_view_with_either_dense_sift(dense_sift):
+    base = cv2.resize(textured_image(5, 480, 640), (640, 480))
+    views = [base[:, :400], base[:, 240:], textured_image(9, 480, 400)]
+    descriptor = DenseVLAD(DenseVladParams(clusters=16, dense_sift=dense_sift))
+    descriptor.fit(iter(views))
+    query = descriptor.describe(base[:, 40:440])
+    similarity = np.array([descriptor.describe(v) @ query for v in views])
+    assert similarity.argmax() == 0
+
+
+def test_gradient_histograms_put_an_edge_in_its_orientation_bins():
+    """A vertical step (dark left, bright right) has gradients along +x: bin 0 of 8, with
+    no energy in the opposite direction (bin 4)."""
+    image = np.zeros((64, 64), np.uint8)
+    image[:, 32:] = 200
+    descriptors = dense_sift_grid(image, np.array([32.0]), np.array([32.0]), [16.0])
+    histograms = descriptors.reshape(4, 4, 8).sum(axis=(0, 1))
+    assert descriptors.shape == (1, 128) and descriptors.dtype == np.uint8
+    assert histograms.argmax() == 0 and histograms[4] == 0
 
 
 def test_densevlad_refuses_a_codebook_of_another_size():
