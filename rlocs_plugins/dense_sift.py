@@ -22,12 +22,14 @@ _CELL_CENTRES = np.arange(CELLS) - (CELLS - 1) / 2
 _WINDOW_WEIGHTS = np.exp(-(_CELL_CENTRES[:, None] ** 2 + _CELL_CENTRES[None] ** 2) / 8.0)
 # SIFT's normalisation: unit length, entries clipped at 0.2, unit length again, times 512.
 CLIP, SCALE = 0.2, 512.0
+# SIFT takes gradients on its base image: blurred to sigma 1.6 from an assumed 0.5.
+BASE_BLUR = float(np.sqrt(1.6**2 - 0.5**2))
 
 
 def orientation_channels(grey: np.ndarray) -> np.ndarray:
-    """(8, H, W) float32: each pixel's gradient magnitude split between its two nearest of
-    8 orientation bins (linear in the angle)."""
-    image = grey.astype(np.float32)
+    """(8, H, W) float32: each pixel's gradient magnitude (on the image blurred as SIFT's
+    base image) split between its two nearest of 8 orientation bins (linear in the angle)."""
+    image = cv2.GaussianBlur(grey.astype(np.float32), (0, 0), BASE_BLUR)
     gx = cv2.Sobel(image, cv2.CV_32F, 1, 0, ksize=1)
     gy = cv2.Sobel(image, cv2.CV_32F, 0, 1, ksize=1)
     magnitude, angle = cv2.cartToPolar(gx, gy)  # angle in [0, 2 pi)
