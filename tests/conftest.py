@@ -171,7 +171,7 @@ def small_map(small_scene, request) -> Path:
 
 
 # Smaller ALIKED inputs for the learned step on 2 CPU cores: the small street is 320x240
-# anyway, a Strecha query (3072x2048) is extracted at 640 px instead of 1024.
+# anyway, a Strecha query (1536x1024) is extracted at 640 px instead of 1024.
 LEARNED_CPU = ["localization.escalation.learned.local_feature.params.max_keypoints=1024",
                "localization.escalation.learned.local_feature.params.max_size=640"]
 
