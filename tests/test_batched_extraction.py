@@ -7,8 +7,8 @@ import numpy as np
 
 from rlocs_core.execution.executor import Executor
 from rlocs_core.io.sessions import read_session
-from rlocs_core.mapping.cache import FeatureCache
 from rlocs_core.mapping.extraction import extract_features
+from rlocs_core.maps.feature_cache import FeatureCache
 from rlocs_plugins.sift import OpenCVSift
 
 

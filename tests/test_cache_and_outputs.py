@@ -15,8 +15,9 @@ from rlocs_core.execution.outputs import (
 )
 from rlocs_core.features import Features
 from rlocs_core.interfaces import LocalFeature
-from rlocs_core.mapping import cache as cache_module
-from rlocs_core.mapping.cache import FeatureCache, feature_cache_identity, source_digest
+from rlocs_core.maps import feature_cache as cache_module
+from rlocs_core.maps.feature_cache import FeatureCache, feature_cache_identity
+from rlocs_core.registry.digests import source_digest
 
 KIND = OutputKind.MAP
 

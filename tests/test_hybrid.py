@@ -17,7 +17,7 @@ from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Correspondences
 from rlocs_core.localization.refinement import Refiner
 from rlocs_core.mapping import build_map
-from rlocs_core.mapping.cache import FeatureCache
+from rlocs_core.maps.feature_cache import FeatureCache
 from rlocs_core.maps.scene_map import MapImage, SceneMap
 from rlocs_core.maps.storage import KEYPOINT_PARTS, load_map
 from rlocs_core.point_attributes import DESCRIPTOR_SOURCE, MAX_DISTANCE

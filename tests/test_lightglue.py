@@ -11,8 +11,8 @@ from rlocs_core.errors import InputError, RecipeError
 from rlocs_core.execution.executor import Executor
 from rlocs_core.features import Features
 from rlocs_core.io.sessions import read_session
-from rlocs_core.mapping.cache import FeatureCache
 from rlocs_core.mapping.extraction import extract_features
+from rlocs_core.maps.feature_cache import FeatureCache
 from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.discovery import default_registry
 from rlocs_core.registry.recipes import load_recipe

@@ -27,8 +27,8 @@ from rlocs_core.errors import OutputError
 from rlocs_core.execution import outputs
 from rlocs_core.features import DescriptorMetric, Features
 from rlocs_core.importers import ImportOptions, import_dataset
-from rlocs_core.mapping import cache as cache_module
-from rlocs_core.mapping.cache import FeatureCache
+from rlocs_core.maps import feature_cache as cache_module
+from rlocs_core.maps.feature_cache import FeatureCache
 from tests.conftest import DEFAULT_RECIPE, REPO
 from tests.test_importers import _colmap_text_model, _image, _pose
 from tests.test_untrusted_names import CAMERA

@@ -6,7 +6,7 @@ import numpy as np
 
 from rlocs_core.cli.main import main
 from rlocs_core.io.sessions import read_session
-from rlocs_core.mapping.cache import FeatureCache
+from rlocs_core.maps.feature_cache import FeatureCache
 from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.components import Components
 from rlocs_core.registry.recipes import load_recipe

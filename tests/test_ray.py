@@ -27,8 +27,8 @@ from rlocs_core.localization.session import (
     localize_session,
 )
 from rlocs_core.mapping import build_map
-from rlocs_core.mapping.cache import FeatureCache
 from rlocs_core.mapping.extraction import FeatureExtraction
+from rlocs_core.maps.feature_cache import FeatureCache
 from rlocs_core.registry.discovery import default_registry
 from rlocs_core.registry.recipes import load_recipe
 

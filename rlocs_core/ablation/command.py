@@ -31,7 +31,7 @@ from rlocs_core.execution.outputs import (
     write_marker,
     write_text,
 )
-from rlocs_core.mapping.cache import default_cache_dir
+from rlocs_core.maps.feature_cache import default_cache_dir
 from rlocs_core.registry.discovery import default_registry
 
 TABLES_DIR = Path(__file__).resolve().parents[2] / "recipes" / "tables"

@@ -102,7 +102,7 @@ class Workspace:
             self.counters.runs_reused += 1
             return target
         localize_session(recipe, map_dir, query_dir, target, self.registry,
-                         show_progress=self.show_progress)
+                         show_progress=self.show_progress, feature_cache=self.feature_cache)
         self.counters.runs_done += 1
         return target
 

@@ -9,7 +9,7 @@ from rlocs_core.config.catalog import resolve_recipe_path
 from rlocs_core.config.recipe import Recipe
 from rlocs_core.config.settings import PAPER_THRESHOLDS
 from rlocs_core.errors import RecipeError
-from rlocs_core.mapping.cache import default_cache_dir
+from rlocs_core.maps.feature_cache import default_cache_dir
 from rlocs_core.registry.recipes import load_recipe
 
 

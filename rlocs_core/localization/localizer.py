@@ -7,6 +7,7 @@ import dataclasses
 import time
 import warnings
 from collections.abc import Callable
+from pathlib import Path
 from typing import TypeVar
 
 import numpy as np
@@ -15,6 +16,7 @@ from rlocs_core.config.recipe import Recipe
 from rlocs_core.errors import InputError
 from rlocs_core.execution.substeps import substep
 from rlocs_core.execution.tasks import PluginBlueprint
+from rlocs_core.features import Features
 from rlocs_core.geometry import Camera
 from rlocs_core.interfaces import LocalFeature
 from rlocs_core.io.images import check_image_size, read_image
@@ -27,6 +29,7 @@ from rlocs_core.localization.escalation import LEARNED, Escalation
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Failure, Inliers, PoseFit, QueryResult
 from rlocs_core.localization.refinement import Refiner
+from rlocs_core.maps.feature_cache import FeatureCache
 from rlocs_core.maps.scene_map import SceneMap
 from rlocs_core.point_attributes import SEMANTIC_LABEL
 from rlocs_core.registry.components import Components
@@ -122,6 +125,17 @@ class Localizer:
                                      self.candidate_matcher, self.refiner, registry)
         self.confidence = ConfidenceModel.load(self.settings.confidence_model)
         self.learned = self._learned_localizer(recipe, registry)
+        self.feature_cache: FeatureCache | None = None
+
+    def use_feature_cache(self, root: Path | None) -> None:
+        """Read and write the query features of the recipe's local feature (and of the
+        learned step's) in the feature cache under ``root`` (None: none), keyed as mapping
+        features are, by the image file and the plugin: a query localized again (another
+        ablation row, a re-run) is not extracted again. Conditioned queries always are."""
+        self.feature_cache = None if root is None else FeatureCache.for_plugin(
+            root, self.components.local_feature, self.components.identities["local_feature"])
+        if self.learned is not None:
+            self.learned.use_feature_cache(root)
 
     def replica(self) -> Localizer:
         """A localizer for another thread: the same map and retriever (read only, and the
@@ -131,7 +145,11 @@ class Localizer:
         components = dataclasses.replace(self.components, **{
             field.name: _rebuilt(getattr(self.components, field.name))
             for field in dataclasses.fields(self.components) if field.name != "identities"})
-        return Localizer(self.map, self.recipe, self.registry, self.retriever, components)
+        replica = Localizer(self.map, self.recipe, self.registry, self.retriever, components)
+        replica.feature_cache = self.feature_cache  # entries are written atomically
+        if replica.learned is not None and self.learned is not None:
+            replica.learned.feature_cache = self.learned.feature_cache
+        return replica
 
     def _learned_localizer(self, recipe: Recipe, registry: Registry | None) -> Localizer | None:
         """The localizer of the learned step, on the map's learned part; None where the step
@@ -159,19 +177,21 @@ class Localizer:
             pixels = read_image(image.path)
         intrinsics = query_intrinsics(image, pixels)  # the messages name the file
         read_seconds = time.perf_counter() - start
-        result = self.localize(image.name, pixels, intrinsics)
+        result = self.localize(image.name, pixels, intrinsics, image_path=image.path)
         result.seconds = {"read": read_seconds, **result.seconds,
                           "total": time.perf_counter() - start}
         return result
 
     def localize(self, name: str, pixels: np.ndarray, camera: Camera | QueryIntrinsics,
-                 descriptor: np.ndarray | None = None) -> QueryResult:
+                 descriptor: np.ndarray | None = None,
+                 image_path: Path | None = None) -> QueryResult:
         """Localize an RGB uint8 image taken with ``camera``; an image of another size than
         the camera's is an ``InputError``: its intrinsics would not apply. ``camera`` as
         ``QueryIntrinsics`` (``rlocs_core.io.intrinsics``): a scaled camera, or a prior
         whose focal length is estimated with the pose. ``descriptor``: the query's global
         descriptor where the caller has it (the learned step reuses the first attempt's),
-        else computed here."""
+        else computed here. ``image_path``: the file the pixels were read from, the key of
+        the feature cache (``use_feature_cache``)."""
         intrinsics = (camera if isinstance(camera, QueryIntrinsics)
                       else QueryIntrinsics.given(camera))
         camera = intrinsics.camera
@@ -180,7 +200,7 @@ class Localizer:
         timed = StageClock()
         steps: list[str] = []
         feature = self.escalation.feature_for(pixels, steps, timed)
-        query = self._query(name, pixels, intrinsics, feature, timed)
+        query = self._query(name, pixels, intrinsics, feature, timed, image_path)
         if descriptor is None:
             descriptor = timed("retrieval", lambda: self._describe(query, pixels))
         candidates = timed("retrieval", lambda: self.retriever.retrieve(
@@ -198,7 +218,7 @@ class Localizer:
         if coarse.fit is not None:
             self._finish(result, query, coarse.fit, timed)
         if result.cam_from_world is None and self.learned is not None:
-            result = self._learned_attempt(result, pixels, intrinsics, descriptor)
+            result = self._learned_attempt(result, pixels, intrinsics, descriptor, image_path)
         return result
 
     def _describe(self, query: Query, pixels: np.ndarray) -> np.ndarray:
@@ -217,12 +237,13 @@ class Localizer:
                              "use pose_solver pycolmap_lo_ransac")
 
     def _learned_attempt(self, first: QueryResult, pixels: np.ndarray,
-                         intrinsics: QueryIntrinsics, descriptor: np.ndarray) -> QueryResult:
+                         intrinsics: QueryIntrinsics, descriptor: np.ndarray,
+                         image_path: Path | None) -> QueryResult:
         """The learned step: the query localized again on the map's learned part; its result
         where it gives a pose, else the first attempt's. Either way ``escalation`` records
         the step and ``seconds["learned"]`` its whole cost."""
         clock = time.perf_counter()
-        second = self.learned.localize(first.name, pixels, intrinsics, descriptor)
+        second = self.learned.localize(first.name, pixels, intrinsics, descriptor, image_path)
         seconds = {**first.seconds, LEARNED: time.perf_counter() - clock}
         steps = [*first.escalation, LEARNED]
         if second.cam_from_world is None:
@@ -232,17 +253,29 @@ class Localizer:
         return second
 
     def _query(self, name: str, pixels: np.ndarray, intrinsics: QueryIntrinsics,
-               feature: LocalFeature, timed) -> Query:
+               feature: LocalFeature, timed, image_path: Path | None) -> Query:
         """The query's features (timed as ``extraction``) and, with a segmenter, the labels at
         its keypoints (as ``segmentation``, and only there)."""
-        features = timed("extraction", lambda: feature.extract(pixels).with_image_size(
-            pixels.shape[1], pixels.shape[0]))
+        features = timed("extraction", lambda: self._extract(feature, pixels, image_path))
         labels = None
         segmenter = self.components.segmenter
         if segmenter is not None:
             labels = timed("segmentation", lambda: sample_labels(
                 segmenter.segment_named(name, pixels), features.keypoints))
         return Query(name, features, intrinsics.camera, labels, intrinsics.estimate_focal)
+
+    def _extract(self, feature: LocalFeature, pixels: np.ndarray,
+                 image_path: Path | None) -> Features:
+        """The features of the pixels: from the feature cache where it holds the file's
+        (the recipe's own feature only), else extracted (and stored there)."""
+        cache = (self.feature_cache if image_path is not None
+                 and feature is self.components.local_feature else None)
+        features = None if cache is None else cache.load(image_path)
+        if features is None:
+            features = feature.extract(pixels)
+            if cache is not None:
+                cache.store(image_path, features)
+        return features.with_image_size(pixels.shape[1], pixels.shape[0])
 
     def _finish(self, result: QueryResult, query: Query, fit: PoseFit, timed) -> None:
         """Refine the coarse pose if the recipe says so, then accept it or say why not."""

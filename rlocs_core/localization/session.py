@@ -153,11 +153,14 @@ class QueryLocalization(Task[SessionImage, QueryResult]):
 def localize_session(
     recipe: Recipe, map_dir: Path, query_dir: Path, out_dir: Path,
     registry: Registry | None = None, show_progress: bool = True,
+    feature_cache: Path | None = None,
 ) -> LocalizationRun:
     """Localize every image of ``query_dir`` against the map; write results to ``out_dir``.
 
     Queries journaled by an interrupted run with the same recipe, map and query images are
-    taken from the journal; only the others are localized."""
+    taken from the journal; only the others are localized. ``feature_cache``: the feature
+    cache root the queries' features are read from and stored in (``Localizer.
+    use_feature_cache``; threads share it, a Ray worker extracts)."""
     registry = registry or default_registry()
     inputs = [Path(map_dir), Path(query_dir)]
     # Before the work, not after.
@@ -165,6 +168,7 @@ def localize_session(
     session = read_session(Path(query_dir), require_poses=False, allow_unknown_cameras=True)
     start = time.perf_counter()
     localizer = Localizer(load_map(Path(map_dir)), recipe, registry)
+    localizer.use_feature_cache(feature_cache)
     map_load_seconds = time.perf_counter() - start
     journal = Journal(journal_path(out_dir), run_digest(recipe, registry, localizer,
                                                                Path(map_dir)))

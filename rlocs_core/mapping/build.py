@@ -32,11 +32,11 @@ from rlocs_core.io.sessions import (
     read_session,
     read_session_image,
 )
-from rlocs_core.mapping.cache import FeatureCache
 from rlocs_core.mapping.extraction import extract_features
 from rlocs_core.mapping.observation_constraints import point_attributes
 from rlocs_core.mapping.triangulation import TriangulatedPoints, TriangulationInput, triangulate
 from rlocs_core.mapping.two_view import epipolar_inliers
+from rlocs_core.maps.feature_cache import FeatureCache
 from rlocs_core.maps.manifest import MapManifest
 from rlocs_core.maps.map_features import descriptors_at
 from rlocs_core.maps.scene_map import MapImage, SceneMap, Tracks

@@ -7,7 +7,7 @@ from rlocs_core.execution.tasks import Task
 from rlocs_core.features import Features
 from rlocs_core.interfaces import LocalFeature
 from rlocs_core.io.sessions import SessionImage, read_session_image
-from rlocs_core.mapping.cache import FeatureCache
+from rlocs_core.maps.feature_cache import FeatureCache
 
 
 class FeatureExtraction(Task[list[SessionImage], list[Features]]):
