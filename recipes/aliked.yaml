@@ -4,6 +4,9 @@
 extends: default.yaml
 name: aliked
 description: Default recipe with ALIKED-n16 local features.
+# The first tier is measured for SIFT only, where conditioning keeps night queries from it
+# (docs/retrieval.md, "Two-tier retrieval"); this feature is never conditioned.
+first_global_descriptor: null
 local_feature:
   plugin: aliked
   params:

@@ -9,6 +9,8 @@
 extends: default.yaml
 name: city
 description: Default recipe for large maps - top-50 retrieval, float16 map descriptors.
+# The first tier is not measured on city-scale maps yet: DenseVLAD only.
+first_global_descriptor: null
 mapping:
   descriptor_dtype: float16
 localization:

@@ -3,6 +3,8 @@
 extends: default.yaml
 name: coarse-dbscan
 description: Retrieval + FM-PnP per candidate + DBSCAN pose clustering.
+# The paper's row retrieves once, with global_descriptor: no first tier.
+first_global_descriptor: null
 localization:
   escalation: {enabled: false}  # the paper's row: the method without escalation
   coarse:

@@ -3,6 +3,8 @@
 extends: default.yaml
 name: coarse-full
 description: Full coarse stage (FM-PnP + DBSCAN + re-rank), no refinement.
+# The paper's row retrieves once, with global_descriptor: no first tier.
+first_global_descriptor: null
 localization:
   escalation: {enabled: false}  # the paper's row: the method without escalation
   coarse:

@@ -31,6 +31,15 @@ global_descriptor:
   params:
     clusters: 64
 
+# Two-tier retrieval (docs/retrieval.md): a query is first retrieved by the VLAD of the
+# RootSIFT it already has. Where two or more of those candidates agree on its pose
+# (localization.first_tier), DenseVLAD's dense pass is never made for it; any other query,
+# and every one conditioned as dark or noisy, is retrieved with DenseVLAD as before.
+first_global_descriptor:
+  plugin: vlad
+  params:
+    clusters: 64
+
 pose_solver:
   plugin: pycolmap_lo_ransac
   params:

@@ -5,6 +5,9 @@
 extends: default.yaml
 name: disk
 description: Default recipe with DISK (depth) local features.
+# The first tier is measured for SIFT only, where conditioning keeps night queries from it
+# (docs/retrieval.md, "Two-tier retrieval"); this feature is never conditioned.
+first_global_descriptor: null
 local_feature:
   plugin: disk
   params:

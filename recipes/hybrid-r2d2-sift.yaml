@@ -5,6 +5,9 @@
 extends: default.yaml
 name: hybrid-r2d2-sift
 description: Default recipe with hybrid R2D2 + SIFT local features, pooled for PnP.
+# The first tier is measured for SIFT only, where conditioning keeps night queries from it
+# (docs/retrieval.md, "Two-tier retrieval"); this feature is never conditioned.
+first_global_descriptor: null
 local_feature:
   plugin: hybrid
   params:

@@ -4,6 +4,9 @@
 extends: default.yaml
 name: r2d2
 description: Default recipe with R2D2 (WASF N16) multi-scale local features.
+# The first tier is measured for SIFT only, where conditioning keeps night queries from it
+# (docs/retrieval.md, "Two-tier retrieval"); this feature is never conditioned.
+first_global_descriptor: null
 local_feature:
   plugin: r2d2
   params:

@@ -6,6 +6,8 @@
 extends: default.yaml
 name: retrieval-delg-precomputed
 description: Default recipe; retrieval by precomputed DELG global descriptors (2048-D).
+# The paper's row retrieves once, with global_descriptor: no first tier.
+first_global_descriptor: null
 global_descriptor:
   plugin: precomputed
   params:

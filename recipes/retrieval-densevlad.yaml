@@ -4,6 +4,8 @@
 extends: default.yaml
 name: retrieval-densevlad
 description: Default recipe; retrieval by DenseVLAD (the retrieval ablations' baseline).
+# The paper's row retrieves once, with global_descriptor: no first tier.
+first_global_descriptor: null
 global_descriptor:
   plugin: densevlad
   params:

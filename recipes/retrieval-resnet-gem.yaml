@@ -7,6 +7,8 @@
 extends: default.yaml
 name: retrieval-resnet-gem
 description: Default recipe; retrieval by ResNet-GeM trained with ArcFace (no whitening).
+# The paper's row retrieves once, with global_descriptor: no first tier.
+first_global_descriptor: null
 global_descriptor:
   plugin: resnet_gem
   params:

@@ -10,6 +10,9 @@
 extends: default.yaml
 name: sift-night
 description: Default recipe with SIFT tuned for night (CLAHE, contrast 0.02, 8192 keypoints).
+# A recipe for night queries: the first tier's VLAD of keypoints finds the wrong images under
+# night and relighting (docs/retrieval.md, "Two-tier retrieval"), so DenseVLAD only.
+first_global_descriptor: null
 local_feature:
   plugin: sift
   params:

@@ -21,7 +21,8 @@ from rlocs_core.registry.digests import json_digest, source_digest
 from rlocs_core.registry.discovery import Registry, default_registry
 from rlocs_core.registry.recipes import load_recipe, recipe_snapshot
 
-MAPPING_STAGES = ("local_feature", "matcher", "global_descriptor", "segmenter")
+MAPPING_STAGES = ("local_feature", "matcher", "global_descriptor", "first_global_descriptor",
+                  "segmenter")
 
 
 @dataclass(frozen=True)

@@ -26,11 +26,12 @@ COMPONENT_KINDS = {
     "local_feature": "local_feature",
     "matcher": "matcher",
     "global_descriptor": "global_descriptor",
+    "first_global_descriptor": "global_descriptor",
     "segmenter": "segmenter",
     "pose_solver": "pose_solver",
 }
 # Optional stages: a recipe may leave them out (``segmenter: null``).
-OPTIONAL_STAGES = ("segmenter",)
+OPTIONAL_STAGES = ("first_global_descriptor", "segmenter")
 # The list of ObservationFilters of Module IV: recipe key and plugin kind.
 FILTERS_KEY = "observation_filters"
 FILTER_KIND = "observation_filter"
@@ -46,6 +47,9 @@ class Recipe(StrictModel):
     local_feature: Component
     matcher: Component
     global_descriptor: Component
+    # A cheaper retrieval tried first (docs/retrieval.md, "Two-tier retrieval"): where its
+    # candidates give a confirmed pose, ``global_descriptor`` is never computed for the query.
+    first_global_descriptor: Component | None = None
     segmenter: Component | None = None
     pose_solver: Component
     observation_filters: list[Component] = Field(default_factory=list)

@@ -222,6 +222,15 @@ class EscalationSettings(StrictModel):
     learned: LearnedStepSettings = Field(default_factory=LearnedStepSettings)
 
 
+class FirstTierSettings(StrictModel):
+    """When the first tier of a two-tier retrieval (the recipe's ``first_global_descriptor``)
+    answers alone: its candidates' poses must agree (docs/retrieval.md)."""
+
+    min_agreeing_candidates: PositiveInt = Field(
+        2, description="verified candidates in the winning cluster for the first tier's pose "
+        "to stand; below it the query is retrieved again with global_descriptor")
+
+
 class LocalizationSettings(StrictModel):
     retrieval_top_k: PositiveInt = 3
     min_inliers: PositiveInt = 12
@@ -229,6 +238,7 @@ class LocalizationSettings(StrictModel):
     coarse: CoarseSettings = Field(default_factory=CoarseSettings)
     refinement: RefinementSettings = Field(default_factory=RefinementSettings)
     escalation: EscalationSettings = Field(default_factory=EscalationSettings)
+    first_tier: FirstTierSettings = Field(default_factory=FirstTierSettings)
     confidence_model: Path | None = Field(
         None, description="the per-query confidence model (JSON written by "
         "benchmarks/calibrate_confidence.py); null: the one shipped, fitted for default.yaml")

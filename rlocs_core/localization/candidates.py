@@ -11,7 +11,7 @@ from rlocs_core.config.settings import SearchSettings
 from rlocs_core.execution.substeps import substep
 from rlocs_core.features import Features
 from rlocs_core.geometry import Pose
-from rlocs_core.interfaces import Matcher, ObservationFilter, PoseSolver
+from rlocs_core.interfaces import GlobalDescriptor, Matcher, ObservationFilter, PoseSolver
 from rlocs_core.io.intrinsics import plausible_focal
 from rlocs_core.localization.filtering import filter_matches
 from rlocs_core.localization.query import Query
@@ -29,16 +29,19 @@ class Retriever:
     of one map share one (the service's workers).
     """
 
-    def __init__(self, scene_map: SceneMap, settings: SearchSettings) -> None:
+    def __init__(self, scene_map: SceneMap, settings: SearchSettings,
+                 descriptors: np.ndarray | None = None) -> None:
         self.map = scene_map
         self.settings = settings
+        #: one row per map image: the map's global descriptors unless given (the first tier's)
+        self.descriptors = scene_map.global_descriptors if descriptors is None else descriptors
 
     @cached_property
     def index(self) -> SearchIndex:
         # Threads sharing a localizer may ask at once: Python 3.11's cached_property builds
         # under a lock; without it (3.12 on) two would be built and one kept, which is
         # harmless, as both are the same index.
-        return SearchIndex(self.map.global_descriptors, self.settings)
+        return SearchIndex(self.descriptors, self.settings)
 
     def retrieve(self, descriptor: np.ndarray, k: int) -> list[Candidate]:
         """The k map images most similar to the query descriptor, best first; ties are
@@ -47,6 +50,14 @@ class Retriever:
         return [Candidate(self.map.images[i].name, rank, float(score))
                 for rank, (i, score) in enumerate(zip(indices[0], scores[0], strict=True))
                 if i >= 0]
+
+
+def describe_query(descriptor: GlobalDescriptor, query: Query, pixels: np.ndarray) -> np.ndarray:
+    """The query's global descriptor: from its local features where the plugin aggregates
+    them, else from its pixels."""
+    if descriptor.aggregates_local_features:
+        return descriptor.describe_features(query.features)
+    return descriptor.describe_named(query.name, pixels)
 
 
 class CandidateMatcher:

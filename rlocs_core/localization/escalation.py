@@ -36,7 +36,10 @@ CONDITIONED, MORE_CANDIDATES, GROWN = "conditioned", "more_candidates", "grown"
 # The last step, the Localizer's own: the query again, on the map's learned part; a "grown"
 # after it is the learned attempt's.
 LEARNED = "learned"
-STEPS = (CONDITIONED, MORE_CANDIDATES, GROWN, LEARNED)
+# The two-tier retrieval's second retrieval (localization/two_tier.py) comes after
+# conditioning and before more candidates.
+SECOND_RETRIEVAL = "second_retrieval"
+STEPS = (CONDITIONED, SECOND_RETRIEVAL, MORE_CANDIDATES, GROWN, LEARNED)
 # The coarse failures that mean "no candidate gave a pose": more candidates may.
 _NO_CANDIDATE_POSE = (Failure.NO_MATCHES, Failure.NO_CANDIDATE_POSE, Failure.ALL_CANDIDATES_NOISE)
 T = TypeVar("T")

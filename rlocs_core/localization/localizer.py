@@ -22,13 +22,14 @@ from rlocs_core.interfaces import LocalFeature
 from rlocs_core.io.images import check_image_size, read_image
 from rlocs_core.io.intrinsics import QueryIntrinsics
 from rlocs_core.io.sessions import SessionImage, query_intrinsics
-from rlocs_core.localization.candidates import CandidateMatcher, Retriever
-from rlocs_core.localization.coarse import coarse_pose
+from rlocs_core.localization.candidates import CandidateMatcher, Retriever, describe_query
+from rlocs_core.localization.coarse import CoarseOutcome, coarse_pose
 from rlocs_core.localization.confidence import ConfidenceModel
-from rlocs_core.localization.escalation import LEARNED, Escalation
+from rlocs_core.localization.escalation import CONDITIONED, LEARNED, SECOND_RETRIEVAL, Escalation
 from rlocs_core.localization.query import Query
-from rlocs_core.localization.records import Failure, Inliers, PoseFit, QueryResult
+from rlocs_core.localization.records import Candidate, Failure, Inliers, PoseFit, QueryResult
 from rlocs_core.localization.refinement import Refiner
+from rlocs_core.localization.two_tier import FirstTier, reuse_matches
 from rlocs_core.maps.feature_cache import FeatureCache
 from rlocs_core.maps.scene_map import SceneMap
 from rlocs_core.point_attributes import SEMANTIC_LABEL
@@ -44,8 +45,15 @@ def check_map_compatible(scene_map: SceneMap, components: Components) -> None:
     the per-point attributes they read."""
     manifest = scene_map.manifest
     for stage, built in (("local_feature", manifest.local_feature),
-                         ("global_descriptor", manifest.global_descriptor)):
-        wanted = components.identities[stage]
+                         ("global_descriptor", manifest.global_descriptor),
+                         ("first_global_descriptor", manifest.first_global_descriptor)):
+        wanted = components.identities.get(stage)
+        if wanted is None:  # a first tier the recipe does not use
+            continue
+        if built is None:
+            raise InputError(
+                f"the recipe asks for {stage} {wanted['plugin']}, but the map was built without "
+                f"one; rebuild the map with this recipe, or localize with {stage}: null")
         if (built.plugin, built.params) != (wanted["plugin"], wanted["params"]):
             raise InputError(
                 f"the map was built with {stage} {built.plugin} {built.params}, "
@@ -115,6 +123,8 @@ class Localizer:
         check_map_compatible(scene_map, self.components)
         self.components.global_descriptor.load_state(scene_map.global_state)
         self.retriever = retriever or Retriever(scene_map, recipe.retrieval)
+        first = self.components.first_global_descriptor
+        self.first_tier = None if first is None else FirstTier(scene_map, recipe, first)
         self.candidate_matcher = CandidateMatcher(scene_map, self.components.matcher,
                                                   self.settings.match_triangulated_only)
         self.refiner = (Refiner(scene_map, self.settings.refinement,
@@ -147,6 +157,8 @@ class Localizer:
             for field in dataclasses.fields(self.components) if field.name != "identities"})
         replica = Localizer(self.map, self.recipe, self.registry, self.retriever, components)
         replica.feature_cache = self.feature_cache  # entries are written atomically
+        if replica.first_tier is not None:  # its index is read only, as the retriever's
+            replica.first_tier.retriever = self.first_tier.retriever
         if replica.learned is not None and self.learned is not None:
             replica.learned.feature_cache = self.learned.feature_cache
         return replica
@@ -201,33 +213,52 @@ class Localizer:
         steps: list[str] = []
         feature = self.escalation.feature_for(pixels, steps, timed)
         query = self._query(name, pixels, intrinsics, feature, timed, image_path)
-        if descriptor is None:
-            descriptor = timed("retrieval", lambda: self._describe(query, pixels))
-        candidates = timed("retrieval", lambda: self.retriever.retrieve(
-            descriptor, self.settings.retrieval_top_k))
-        timed("matching", lambda: self.candidate_matcher.match_all(
-            query, candidates, self.components.observation_filters))
-        coarse = timed("pose", lambda: coarse_pose(query, candidates, self.settings.coarse,
-                                                   self.components.pose_solver, self.map))
-        if coarse.fit is None:
-            candidates, coarse = self.escalation.escalate(query, descriptor, candidates, coarse,
-                                                          steps, timed)
+        candidates, coarse = self._first_tier(query, pixels, descriptor, steps, timed)
+        if coarse is None:
+            if descriptor is None:
+                descriptor = timed("retrieval", lambda: describe_query(
+                    self.components.global_descriptor, query, pixels))
+            candidates, coarse = self._candidate_poses(query, descriptor, candidates, timed)
+            if coarse.fit is None:
+                candidates, coarse = self.escalation.escalate(query, descriptor, candidates,
+                                                              coarse, steps, timed)
         result = QueryResult(name, None, coarse.failure, candidates, coarse.reranked,
                              coarse.winning_cluster, seconds=timed.seconds, escalation=steps,
                              intrinsics=intrinsics)
         if coarse.fit is not None:
             self._finish(result, query, coarse.fit, timed)
         if result.cam_from_world is None and self.learned is not None:
+            if descriptor is None:  # the first tier's pose stood, but not its refinement
+                descriptor = describe_query(self.components.global_descriptor, query, pixels)
             result = self._learned_attempt(result, pixels, intrinsics, descriptor, image_path)
         return result
 
-    def _describe(self, query: Query, pixels: np.ndarray) -> np.ndarray:
-        """The query's global descriptor: from its local features where the plugin
-        aggregates them, else from its pixels."""
-        descriptor = self.components.global_descriptor
-        if descriptor.aggregates_local_features:
-            return descriptor.describe_features(query.features)
-        return descriptor.describe_named(query.name, pixels)
+    def _first_tier(self, query: Query, pixels: np.ndarray, descriptor: np.ndarray | None,
+                    steps: list[str], timed) -> tuple[list[Candidate], CoarseOutcome | None]:
+        """The first tier's candidates and coarse outcome where its pose stands; else the
+        candidates it matched (none where it did not run) and None. It does not run for a
+        conditioned query, nor where the caller has the global descriptor (the learned step)."""
+        if self.first_tier is None or descriptor is not None or CONDITIONED in steps:
+            return [], None
+        candidates, coarse = self.first_tier.attempt(
+            query, pixels, self.candidate_matcher, self.components.pose_solver,
+            self.components.observation_filters, timed)
+        if self.first_tier.stands(coarse, candidates):
+            return candidates, coarse
+        steps.append(SECOND_RETRIEVAL)
+        return candidates, None
+
+    def _candidate_poses(self, query: Query, descriptor: np.ndarray, matched: list[Candidate],
+                         timed) -> tuple[list[Candidate], CoarseOutcome]:
+        """Retrieval with the global descriptor, 2D-3D matching (those ``matched`` already
+        are reused) and the coarse stage."""
+        candidates = timed("retrieval", lambda: self.retriever.retrieve(
+            descriptor, self.settings.retrieval_top_k))
+        timed("matching", lambda: self.candidate_matcher.match_all(
+            query, reuse_matches(candidates, matched), self.components.observation_filters))
+        coarse = timed("pose", lambda: coarse_pose(query, candidates, self.settings.coarse,
+                                                   self.components.pose_solver, self.map))
+        return candidates, coarse
 
     def _check_solver(self, intrinsics: QueryIntrinsics) -> None:
         solver = self.components.pose_solver

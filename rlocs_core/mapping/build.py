@@ -82,8 +82,12 @@ def build_map(
     with _stage(seconds, "global_descriptors"):
         global_descriptors = _global_descriptors(session, components.global_descriptor, executor,
                                                  features)
+        first = components.first_global_descriptor
+        first_descriptors = None if first is None else _global_descriptors(
+            session, first, executor, features)
     shared = _SharedInputs(session, global_descriptors, components.global_descriptor.state(),
-                           _image_pairs(recipe, session, global_descriptors), executor, registry)
+                           _image_pairs(recipe, session, global_descriptors), executor, registry,
+                           first_descriptors, None if first is None else first.state())
     scene_map = _map_part(recipe, components, features, shared, seconds)
     learned = components.for_learned_step(recipe, registry)
     if learned is not None:
@@ -100,7 +104,8 @@ def build_map(
 @dataclass(frozen=True, eq=False)
 class _SharedInputs:
     """What every part of a map is built from: the session, its global descriptors (and
-    their plugin's fitted state) and the image pairs they picked."""
+    their plugin's fitted state), the image pairs they picked, and the first-tier retrieval's
+    descriptors and state where the recipe has one."""
 
     session: Session
     global_descriptors: np.ndarray
@@ -108,6 +113,8 @@ class _SharedInputs:
     index_pairs: list[tuple[int, int]]
     executor: Executor
     registry: Registry
+    first_global_descriptors: np.ndarray | None = None
+    first_global_state: dict[str, np.ndarray] | None = None
 
 
 def _local_features(recipe: Recipe, session: Session, components: Components,
@@ -148,6 +155,8 @@ def _map_part(recipe: Recipe, components: Components, features: dict[str, Featur
         point_ids=points.point_ids,
         point_attributes=attributes,
         global_state=shared.global_state,
+        first_global_descriptors=shared.first_global_descriptors,
+        first_global_state=shared.first_global_state,
         manifest=_manifest(recipe, session, components, features, len(points.points3d)),
         recipe_yaml=snapshot_to_yaml(recipe_snapshot(recipe, shared.registry)),
     )

@@ -48,6 +48,8 @@ class MapManifest(BaseModel):
     local_feature: ComponentRecord
     matcher: ComponentRecord
     global_descriptor: ComponentRecord
+    # The two-tier retrieval's first descriptor; None (and absent from the file) without one.
+    first_global_descriptor: ComponentRecord | None = None
     # Always recorded, None without a segmenter: the map then has no semantic attributes.
     segmenter: ComponentRecord | None
     pose_solver: ComponentRecord
@@ -71,7 +73,9 @@ class MapManifest(BaseModel):
 
     def as_json(self) -> dict[str, Any]:
         """The manifest as ``rlocs/manifest.json`` holds it (without format and sizes)."""
-        stages = self.model_dump(mode="json", exclude={_FILTERS})
+        # A map without a first-tier descriptor keeps the manifest maps had before it.
+        unset = {"first_global_descriptor"} if self.first_global_descriptor is None else set()
+        stages = self.model_dump(mode="json", exclude={_FILTERS, *unset})
         filters = {f"{_FILTERS}[{index}]": record.model_dump(mode="json")
                    for index, record in enumerate(self.observation_filters)}
         if self.segmenter is not None:

@@ -78,6 +78,10 @@ class SceneMap:
     global_state: dict[str, np.ndarray]
     manifest: MapManifest
     recipe_yaml: str = ""
+    #: The two-tier retrieval's first descriptors, (N, D) float32 in image order, and their
+    #: plugin's fitted state; None for a map built without ``first_global_descriptor``.
+    first_global_descriptors: np.ndarray | None = None
+    first_global_state: dict[str, np.ndarray] | None = None
     #: The learned escalation step's part (docs/night.md): the same images, poses and global
     #: descriptors, with the learned local feature's keypoints, points and tracks; None
     #: for a map built without one.

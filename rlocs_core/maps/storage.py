@@ -49,6 +49,9 @@ MAP_FORMAT_VERSION = 4
 MANIFEST = Path("rlocs") / "manifest.json"
 RECIPE_SNAPSHOT = Path("rlocs") / "recipe.yaml"
 GLOBAL_STATE = Path("rlocs") / "global_descriptor_state.npz"
+# The two-tier retrieval's first descriptors (one row per image, in records order) and state.
+FIRST_GLOBAL_DESCRIPTORS = Path("rlocs") / "first_global_descriptors.npy"
+FIRST_GLOBAL_STATE = Path("rlocs") / "first_global_descriptor_state.npz"
 POINT_ATTRIBUTES = Path("rlocs") / "point_attributes.npz"
 KEYPOINT_SCORES = Path("rlocs") / "keypoint_scores.npz"
 # Only for features made of parts (``Features.part``): the part of each keypoint, per image.
@@ -77,6 +80,10 @@ def save_map(scene_map: SceneMap, root: Path) -> None:
     np.save(root / TRACKS, np.stack([tracks.point, tracks.image, tracks.keypoint], axis=1)
             .astype(np.int32))
     np.savez(root / GLOBAL_STATE, **scene_map.global_state)
+    if scene_map.first_global_descriptors is not None:
+        np.save(root / FIRST_GLOBAL_DESCRIPTORS,
+                scene_map.first_global_descriptors.astype(np.float32))
+        np.savez(root / FIRST_GLOBAL_STATE, **scene_map.first_global_state)
     np.savez(root / POINT_ATTRIBUTES, **scene_map.point_attributes)
     write_text(root / RECIPE_SNAPSHOT, scene_map.recipe_yaml)
     if scene_map.learned is not None:
@@ -208,6 +215,7 @@ def load_map(root: Path, features_in_memory: bool = False) -> SceneMap:
     if features_in_memory:
         features = {name: features[name] for name in features}
     global_descriptors = _read_global_descriptors(root, manifest.global_descriptor.plugin, images)
+    first_descriptors, first_state = _read_first_global_descriptors(root, manifest, images)
     return SceneMap(
         images=images,
         features=features,
@@ -219,8 +227,24 @@ def load_map(root: Path, features_in_memory: bool = False) -> SceneMap:
         global_state=_map_file(root, GLOBAL_STATE, _read_npz),
         manifest=manifest,
         recipe_yaml=_map_file(root, RECIPE_SNAPSHOT, Path.read_text),
+        first_global_descriptors=first_descriptors,
+        first_global_state=first_state,
         learned=_read_learned_part(root, images, global_descriptors, features_in_memory),
     )
+
+
+def _read_first_global_descriptors(root: Path, manifest: MapManifest, images: list[MapImage]
+                                   ) -> tuple[np.ndarray | None, dict[str, np.ndarray] | None]:
+    """The first-tier descriptors and state where the manifest records a first descriptor."""
+    if manifest.first_global_descriptor is None:
+        return None, None
+    descriptors = _map_file(root, FIRST_GLOBAL_DESCRIPTORS,
+                            lambda path: np.load(path, allow_pickle=False))
+    if descriptors.ndim != 2 or len(descriptors) != len(images) or descriptors.dtype != np.float32:
+        raise _damaged(root, FIRST_GLOBAL_DESCRIPTORS, f"an array of {descriptors.dtype} "
+                       f"{descriptors.shape}, not float32 with a row for each of the "
+                       f"{len(images)} images")
+    return descriptors, _map_file(root, FIRST_GLOBAL_STATE, _read_npz)
 
 
 def _read_learned_part(root: Path, images: list[MapImage], global_descriptors: np.ndarray,

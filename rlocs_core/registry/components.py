@@ -32,6 +32,7 @@ class Components:
     pose_solver: PoseSolver
     identities: dict[str, dict[str, Any]]
     segmenter: Segmenter | None = None
+    first_global_descriptor: GlobalDescriptor | None = None
     observation_filters: list[ObservationFilter] = field(default_factory=list)
 
     @classmethod

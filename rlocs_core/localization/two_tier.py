@@ -1,0 +1,77 @@
+"""Two-tier retrieval (issue 20): the recipe's ``first_global_descriptor`` first.
+
+A query is first retrieved with a cheaper descriptor, typically one aggregated from the
+local features it already has (``vlad``); its pose stands only where the winning cluster
+holds ``min_agreeing_candidates`` verified candidates, i.e. where independent candidate poses
+agree. Every other query is described by the recipe's ``global_descriptor`` (DenseVLAD: a
+second, dense pass over its pixels) and retrieved again, and from there goes the path it
+would have gone without the first tier (the first tier's matches are reused, not recomputed).
+A query the conditioning step flags as dark or noisy skips the first tier: under night and
+relighting the detector's keypoints are not those of the mapping images, so their VLAD
+finds the wrong images (docs/benchmarks.md, "Retrieval from the local features").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rlocs_core.config.recipe import Recipe
+from rlocs_core.interfaces import GlobalDescriptor, ObservationFilter, PoseSolver
+from rlocs_core.localization.candidates import CandidateMatcher, Retriever, describe_query
+from rlocs_core.localization.coarse import CoarseOutcome, coarse_pose
+from rlocs_core.localization.query import Query
+from rlocs_core.localization.records import Candidate
+from rlocs_core.maps.scene_map import SceneMap
+
+
+class FirstTier:
+    """The first retrieval of one map and recipe, and whether its pose stands."""
+
+    def __init__(self, scene_map: SceneMap, recipe: Recipe, descriptor: GlobalDescriptor
+                 ) -> None:
+        self.map = scene_map
+        self.descriptor = descriptor
+        self.settings = recipe.localization
+        descriptor.load_state(scene_map.first_global_state)
+        self.retriever = Retriever(scene_map, recipe.retrieval, scene_map.first_global_descriptors)
+
+    def attempt(self, query: Query, pixels: np.ndarray, matcher: CandidateMatcher,
+                solver: PoseSolver, filters: list[ObservationFilter],
+                timed) -> tuple[list[Candidate], CoarseOutcome]:
+        """The first tier's candidates, matched, and their coarse outcome."""
+        candidates = timed("retrieval", lambda: self.retriever.retrieve(
+            describe_query(self.descriptor, query, pixels), self.settings.retrieval_top_k))
+        timed("matching", lambda: matcher.match_all(query, candidates, filters))
+        coarse = timed("pose", lambda: coarse_pose(query, candidates, self.settings.coarse,
+                                                   solver, self.map))
+        return candidates, coarse
+
+    def stands(self, coarse: CoarseOutcome, candidates: list[Candidate]) -> bool:
+        """Whether the first tier's pose is kept: a pose, from a cluster of
+        ``min_agreeing_candidates`` verified candidates or more."""
+        return (coarse.fit is not None and agreeing_candidates(coarse, candidates)
+                >= self.settings.first_tier.min_agreeing_candidates)
+
+
+def agreeing_candidates(coarse: CoarseOutcome, candidates: list[Candidate]) -> int:
+    """The verified candidates in the winning cluster (none with the ``pooled`` coarse
+    stage, which has no clusters)."""
+    if coarse.winning_cluster is None:
+        return 0
+    return sum(c.verified and c.cluster == coarse.winning_cluster for c in candidates)
+
+
+def reuse_matches(candidates: list[Candidate], matched: list[Candidate]) -> list[Candidate]:
+    """Copy the 2D-3D matches of ``matched`` into the candidates of the same image; the
+    candidates left unmatched are returned."""
+    held = {c.name: c for c in matched}
+    unmatched = []
+    for candidate in candidates:
+        earlier = held.get(candidate.name)
+        if earlier is None:
+            unmatched.append(candidate)
+            continue
+        candidate.num_matches = earlier.num_matches
+        candidate.num_semantic_rejected = earlier.num_semantic_rejected
+        candidate.correspondences = earlier.correspondences
+    return unmatched
