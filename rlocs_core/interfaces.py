@@ -203,6 +203,15 @@ class PoseSolver(Plugin):
         estimate = self.solve(points2d, points3d, camera)
         return None if estimate is None else estimate.cam_from_world
 
+    def refine_many(self, points2d: np.ndarray, points3d: np.ndarray, camera: Camera,
+                    initial: Pose, subsets: list[np.ndarray]) -> list[Pose | None]:
+        """``refine`` of each subset (indices into the points) from ``initial``: the
+        Monte-Carlo sub-poses, in order. A solver whose ``refine`` may run in several
+        threads at once overrides this to spread them over the cores; the default runs
+        them one after the other."""
+        return [self.refine(points2d[subset], points3d[subset], camera, initial)
+                for subset in subsets]
+
     def solve_focal(
         self, points2d: np.ndarray, points3d: np.ndarray, camera: Camera
     ) -> PoseEstimate | None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pycolmap
 from pydantic import BaseModel, ConfigDict, Field
@@ -122,6 +124,20 @@ class PycolmapPoseSolver(PoseSolver):
             camera.to_pycolmap(),
         )
         return None if answer is None else Pose.from_pycolmap(answer["cam_from_world"])
+
+    def refine_many(self, points2d: np.ndarray, points3d: np.ndarray, camera: Camera,
+                    initial: Pose, subsets: list[np.ndarray]) -> list[Pose | None]:
+        """The sub-poses on torch's thread count (the library threads a run is pinned to):
+        pycolmap's refinement releases the GIL and keeps no state, and each Ceres problem
+        is small, so threads rather than one threaded problem keep the cores busy."""
+        import torch  # the thread count every library of a run is set to
+
+        threads = min(len(subsets), torch.get_num_threads())
+        if threads <= 1:
+            return super().refine_many(points2d, points3d, camera, initial, subsets)
+        with ThreadPoolExecutor(threads) as pool:
+            return list(pool.map(lambda subset: self.refine(
+                points2d[subset], points3d[subset], camera, initial), subsets))
 
 
 def adjust_intrinsics(camera: pycolmap.Camera, pose: pycolmap.Rigid3d, points2d: np.ndarray,

@@ -50,3 +50,23 @@ def test_the_default_refine_solves_from_scratch():
     pixels, points = _inliers(noise_px=0.3)
     refined = SolveOnly().refine(pixels, points, CAMERA, _perturbed())
     assert position_error(refined, TRUTH) < 0.02
+
+
+def test_refine_many_on_threads_gives_each_subset_its_own_refine():
+    import torch
+
+    from tests.conftest import library_threads
+
+    solver = default_registry().create("pose_solver", "pycolmap_lo_ransac", {})
+    pixels, points = _inliers(noise_px=0.5, num=80)
+    rng = np.random.default_rng(3)
+    subsets = [rng.choice(80, size, replace=False) for size in (12, 30, 50) for _ in range(4)]
+    start = _perturbed()
+    with library_threads(2):
+        assert torch.get_num_threads() == 2
+        spread = solver.refine_many(pixels, points, CAMERA, start, subsets)
+    alone = [solver.refine(pixels[s], points[s], CAMERA, start) for s in subsets]
+    assert len(spread) == len(subsets)
+    for threaded, serial in zip(spread, alone, strict=True):
+        assert np.array_equal(threaded.rotation, serial.rotation)
+        assert np.array_equal(threaded.translation, serial.translation)

@@ -23,23 +23,24 @@ def pose_uncertainty(fit: PoseFit, query: Query, solver: PoseSolver, scene_map: 
     Subsets are drawn from the fit's inliers: the outliers are what RANSAC already
     rejected, and the spread should measure how well the supporting matches pin the pose.
     So each sub-pose is the solver's least-squares ``refine`` from the current pose, with no
-    RANSAC: 24 sub-poses then cost milliseconds, not a RANSAC run each.
+    RANSAC: 24 sub-poses then cost milliseconds, not a RANSAC run each; the solver's
+    ``refine_many`` may spread them over threads. The subsets are drawn in the same order
+    either way, so the spread does not depend on it.
     """
     inliers = fit.inliers
+    sizes = [round(fraction * len(inliers)) for fraction in settings.subset_fractions]
+    subsets = [rng.choice(len(inliers), size, replace=False) for size in sizes
+               if size >= MIN_SUBSET for _ in range(settings.samples_per_fraction)]
+    refined = solver.refine_many(query.points2d(inliers.keypoints),
+                                 scene_map.points3d[inliers.points], query.camera,
+                                 fit.cam_from_world, subsets)
     positions, rotations = [], []
-    for fraction in settings.subset_fractions:
-        size = round(fraction * len(inliers))
-        if size < MIN_SUBSET:
+    for sub in refined:
+        sub = finite_pose(sub, solver)
+        if sub is None:
             continue
-        for _ in range(settings.samples_per_fraction):
-            chosen = inliers.subset(rng.choice(len(inliers), size, replace=False))
-            sub = finite_pose(solver.refine(query.points2d(chosen.keypoints),
-                                            scene_map.points3d[chosen.points], query.camera,
-                                            fit.cam_from_world), solver)
-            if sub is None:
-                continue
-            positions.append(position_error(sub, fit.cam_from_world))
-            rotations.append(rotation_error_deg(sub, fit.cam_from_world))
+        positions.append(position_error(sub, fit.cam_from_world))
+        rotations.append(rotation_error_deg(sub, fit.cam_from_world))
     if not positions:
         return Uncertainty(float("inf"), float("inf"), float("inf"), 0)
     # The median deviation, not the RMS: a sub-PnP on a few matches now and then lands on
