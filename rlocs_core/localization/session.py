@@ -103,6 +103,9 @@ class LocalizationRun:
     results: list[QueryResult | RecordedQuery]
     map_load_seconds: float
     num_resumed: int = 0
+    #: wall-clock seconds of the queries localized by this call, all together: below the sum
+    #: of their ``seconds`` where ``execution.workers`` localizes several at once
+    wall_seconds: float = 0.0
 
     @property
     def estimates(self) -> dict[RecordKey, Pose]:
@@ -114,7 +117,13 @@ class LocalizationRun:
 
     @property
     def seconds_per_query(self) -> float:
+        """Mean seconds of one query, from its start to its answer (its latency)."""
         return sum(r.seconds["total"] for r in self.results) / max(len(self.results), 1)
+
+    @property
+    def wall_seconds_per_query(self) -> float:
+        """Wall-clock seconds per query localized by this call (the session's throughput)."""
+        return self.wall_seconds / max(len(self.results) - self.num_resumed, 1)
 
     def stage_seconds(self) -> dict[str, float]:
         """Mean seconds per query of each stage (0 for a query that skipped it)."""
@@ -179,12 +188,14 @@ def localize_session(
               f"{len(results)} queries done, {len(left)} left", file=sys.stderr)
     task = QueryLocalization(recipe, Path(map_dir).resolve(), registry, localizer)
     executor = Executor.from_settings(recipe.execution, show_progress)
+    clock = time.perf_counter()
     for position, result in executor.map_unordered(
             task, [session.images[i] for i in left], "queries", done=len(results) - len(left)):
         image = session.images[left[position]]
         journal.append(image.name, _journal_payload(image, result))
         results[left[position]] = result
-    run = LocalizationRun(session, results, map_load_seconds, len(results) - len(left))
+    run = LocalizationRun(session, results, map_load_seconds, len(results) - len(left),
+                          time.perf_counter() - clock)
     with atomic_directory(out_dir, inputs, kind=OutputKind.LOCALIZATION) as staging:
         write_results(run, staging, recipe_snapshot(recipe, registry), Path(map_dir))
     journal.remove()
@@ -203,7 +214,8 @@ def run_digest(recipe: Recipe, registry: Registry, localizer: Localizer, map_dir
     snapshot.pop("execution", None)
     components = localizer.components
     plugins = [components.local_feature, components.matcher, components.global_descriptor,
-               components.pose_solver, components.segmenter, *components.observation_filters]
+               components.first_global_descriptor, components.pose_solver, components.segmenter,
+               *components.observation_filters]
     if localizer.learned is not None:
         plugins += [localizer.learned.components.local_feature,
                     localizer.learned.components.matcher]
@@ -279,6 +291,7 @@ def write_results(run: LocalizationRun, out: Path, snapshot: dict[str, Any], map
         "num_queries": len(run.results),
         "num_localized": sum(r.localized for r in run.results),
         "seconds_per_query": run.seconds_per_query,
+        "wall_seconds_per_query": run.wall_seconds_per_query,
         "seconds_per_stage": run.stage_seconds(),
         "map_load_seconds": run.map_load_seconds,
         "versions": snapshot["versions"],
