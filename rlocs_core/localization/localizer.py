@@ -107,10 +107,13 @@ class Localizer:
 
     ``retriever``: one shared by the localizers of one map and ``retrieval:`` section (the
     service's workers), so that they hold one retrieval index; by default the localizer's own.
+    ``first_retriever``: the same for the first tier of a two-tier retrieval
+    (``two_tier.first_retriever``).
     """
 
     def __init__(self, scene_map: SceneMap, recipe: Recipe, registry: Registry | None = None,
-                 retriever: Retriever | None = None, components: Components | None = None):
+                 retriever: Retriever | None = None, components: Components | None = None,
+                 first_retriever: Retriever | None = None):
         # A map's learned part shares its global descriptors, so one retriever serves both.
         if retriever is not None and (
                 retriever.map.global_descriptors is not scene_map.global_descriptors
@@ -124,7 +127,8 @@ class Localizer:
         self.components.global_descriptor.load_state(scene_map.global_state)
         self.retriever = retriever or Retriever(scene_map, recipe.retrieval)
         first = self.components.first_global_descriptor
-        self.first_tier = None if first is None else FirstTier(scene_map, recipe, first)
+        self.first_tier = (None if first is None
+                           else FirstTier(scene_map, recipe, first, first_retriever))
         self.candidate_matcher = CandidateMatcher(scene_map, self.components.matcher,
                                                   self.settings.match_triangulated_only)
         self.refiner = (Refiner(scene_map, self.settings.refinement,
@@ -155,10 +159,9 @@ class Localizer:
         components = dataclasses.replace(self.components, **{
             field.name: _rebuilt(getattr(self.components, field.name))
             for field in dataclasses.fields(self.components) if field.name != "identities"})
-        replica = Localizer(self.map, self.recipe, self.registry, self.retriever, components)
+        replica = Localizer(self.map, self.recipe, self.registry, self.retriever, components,
+                            self.first_tier.retriever if self.first_tier else None)
         replica.feature_cache = self.feature_cache  # entries are written atomically
-        if replica.first_tier is not None:  # its index is read only, as the retriever's
-            replica.first_tier.retriever = self.first_tier.retriever
         if replica.learned is not None and self.learned is not None:
             replica.learned.feature_cache = self.learned.feature_cache
         return replica

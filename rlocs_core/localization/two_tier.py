@@ -27,13 +27,14 @@ from rlocs_core.maps.scene_map import SceneMap
 class FirstTier:
     """The first retrieval of one map and recipe, and whether its pose stands."""
 
-    def __init__(self, scene_map: SceneMap, recipe: Recipe, descriptor: GlobalDescriptor
-                 ) -> None:
+    def __init__(self, scene_map: SceneMap, recipe: Recipe, descriptor: GlobalDescriptor,
+                 retriever: Retriever | None = None) -> None:
         self.map = scene_map
         self.descriptor = descriptor
         self.settings = recipe.localization
         descriptor.load_state(scene_map.first_global_state)
-        self.retriever = Retriever(scene_map, recipe.retrieval, scene_map.first_global_descriptors)
+        #: over the map's first-tier descriptors; ``first_retriever`` shares one between threads
+        self.retriever = retriever or first_retriever(scene_map, recipe)
 
     def attempt(self, query: Query, pixels: np.ndarray, matcher: CandidateMatcher,
                 solver: PoseSolver, filters: list[ObservationFilter],
@@ -59,6 +60,11 @@ def agreeing_candidates(coarse: CoarseOutcome, candidates: list[Candidate]) -> i
     if coarse.winning_cluster is None:
         return 0
     return sum(c.verified and c.cluster == coarse.winning_cluster for c in candidates)
+
+
+def first_retriever(scene_map: SceneMap, recipe: Recipe) -> Retriever:
+    """A retriever over the map's first-tier descriptors, for localizers to share."""
+    return Retriever(scene_map, recipe.retrieval, scene_map.first_global_descriptors)
 
 
 def reuse_matches(candidates: list[Candidate], matched: list[Candidate]) -> list[Candidate]:

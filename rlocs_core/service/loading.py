@@ -10,6 +10,7 @@ from typing import Any
 from rlocs_core.config.recipe import SNAPSHOT_VERSIONS_KEY, Recipe
 from rlocs_core.geometry import CAMERA_MODEL_NUM_PARAMS
 from rlocs_core.localization import Localizer, Retriever
+from rlocs_core.localization.two_tier import first_retriever
 from rlocs_core.maps.scene_map import SceneMap
 from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.discovery import Registry, default_registry
@@ -38,7 +39,10 @@ def load_service(map_dir: Path, recipe: Recipe, settings: ServiceSettings,
     registry = registry or default_registry()
     scene_map = load_map(Path(map_dir))
     retriever = Retriever(scene_map, recipe.retrieval)  # one retrieval index for all workers
-    pool = LocalizerPool(lambda: localizer_class(scene_map, recipe, registry, retriever),
+    first = (first_retriever(scene_map, recipe)
+             if scene_map.first_global_descriptors is not None else None)
+    pool = LocalizerPool(lambda: localizer_class(scene_map, recipe, registry, retriever,
+                                                 first_retriever=first),
                          settings.workers, settings.queue_limit, settings.job_timeout_s)
     return Service(settings, pool, describe_map(Path(map_dir), scene_map,
                                                 recipe_snapshot(recipe, registry)))
