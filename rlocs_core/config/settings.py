@@ -13,6 +13,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    NonNegativeInt,
     PositiveFloat,
     PositiveInt,
     PrivateAttr,
@@ -89,6 +90,21 @@ class ClusteringSettings(StrictModel):
     )
 
 
+class EarlyStopSettings(StrictModel):
+    """Candidates matched and solved in retrieval order, ``batch`` at a time; after each
+    batch the candidates so far are clustered, and the rest are skipped once the winning
+    cluster is confirmed: at least ``min_members`` verified candidates holding at least
+    ``min_inliers`` PnP inliers in all, and a pose from the final PnP over them. A query
+    never confirmed processes every candidate, as without early stop."""
+
+    enabled: bool = False
+    batch: PositiveInt = Field(5, description="candidates matched and solved between checks")
+    min_members: PositiveInt = Field(
+        2, description="verified candidates the winning cluster needs to be confirmed")
+    min_inliers: NonNegativeInt = Field(
+        0, description="PnP inliers the winning cluster's members need in all")
+
+
 class CoarseSettings(StrictModel):
     """How the initial pose is found from the retrieved candidates (Modules II-III)."""
 
@@ -98,6 +114,7 @@ class CoarseSettings(StrictModel):
     min_candidate_inliers: PositiveInt = Field(
         8, description="a candidate pose with fewer PnP inliers is not verified"
     )
+    early_stop: EarlyStopSettings = Field(default_factory=EarlyStopSettings)
 
     @model_validator(mode="after")
     def _pooled_has_no_clusters(self) -> CoarseSettings:
@@ -106,6 +123,11 @@ class CoarseSettings(StrictModel):
                 "pose: pooled solves one pose for all candidates, so there is nothing to "
                 "cluster or re-rank; set clustering.method: none and rerank: false, or "
                 "pose: per_candidate"
+            )
+        if self.pose == "pooled" and self.early_stop.enabled:
+            raise ValueError(
+                "early_stop waits for a confirmed cluster of candidate poses, and pose: pooled "
+                "solves none; set early_stop.enabled: false, or pose: per_candidate"
             )
         return self
 

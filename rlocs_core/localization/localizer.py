@@ -23,7 +23,7 @@ from rlocs_core.io.images import check_image_size, read_image
 from rlocs_core.io.intrinsics import QueryIntrinsics
 from rlocs_core.io.sessions import SessionImage, query_intrinsics
 from rlocs_core.localization.candidates import CandidateMatcher, Retriever, describe_query
-from rlocs_core.localization.coarse import CoarseOutcome, coarse_pose
+from rlocs_core.localization.coarse import CoarseOutcome, verify_in_order
 from rlocs_core.localization.confidence import ConfidenceModel
 from rlocs_core.localization.escalation import CONDITIONED, LEARNED, SECOND_RETRIEVAL, Escalation
 from rlocs_core.localization.query import Query
@@ -257,11 +257,11 @@ class Localizer:
         are reused) and the coarse stage."""
         candidates = timed("retrieval", lambda: self.retriever.retrieve(
             descriptor, self.settings.retrieval_top_k))
-        timed("matching", lambda: self.candidate_matcher.match_all(
-            query, reuse_matches(candidates, matched), self.components.observation_filters))
-        coarse = timed("pose", lambda: coarse_pose(query, candidates, self.settings.coarse,
-                                                   self.components.pose_solver, self.map))
-        return candidates, coarse
+        return verify_in_order(
+            query, candidates, self.settings.coarse, self.components.pose_solver, self.map,
+            lambda batch: self.candidate_matcher.match_all(
+                query, reuse_matches(batch, matched), self.components.observation_filters),
+            timed)
 
     def _check_solver(self, intrinsics: QueryIntrinsics) -> None:
         solver = self.components.pose_solver
