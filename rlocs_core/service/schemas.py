@@ -111,7 +111,9 @@ class LocalizeResponse(PoseFields):
     name: str = Field(description="the `name` form field")
     localized: bool
     failure: Failure | None = Field(description="why not localized; null when localized")
-    retrieved: list[str] = Field(description="map images retrieved, best first")
+    retrieved: list[str] = Field(description="map images retrieved, best first (with "
+                                 "coarse.early_stop, those processed before a cluster was "
+                                 "confirmed)")
     reranked: list[str] = Field(description="the retrieved images after spatial re-ranking")
     matches_per_candidate: dict[str, int]
     candidates: list[CandidateRecord]
