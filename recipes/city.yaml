@@ -2,8 +2,9 @@
 # "City-scale maps"). On 50 synthetic streets (5k mapping images, 50 day + 50 night queries),
 # DenseVLAD ranks an image of the right street among the top 3 for 31 of the 50 night queries,
 # among the top 50 for 48: the default's 3 candidates localize 81 of 100 queries, 50 localize 96,
-# for 1.06 s per query instead of 0.53 before early stop (hloc also takes the top 50 for Aachen at night). The
-# candidates FM-PnP cannot verify are rejected by Module III, so more of them cost time, not poses.
+# for 1.06 s per query instead of 0.53 before early stop (hloc also takes the top 50 for Aachen
+# at night). The candidates FM-PnP cannot verify are rejected by Module III, so more of them
+# cost time, not poses.
 # float16 descriptors halve the map on disk (3.1 GB instead of 5.4 GB at 5k) with the same
 # recall; poses move by at most 4 mm from float32 (1 cm with 3 candidates).
 extends: default.yaml

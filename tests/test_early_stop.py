@@ -12,7 +12,7 @@ from rlocs_core.io.images import read_image
 from rlocs_core.io.sessions import read_session, read_trajectories
 from rlocs_core.localization import Localizer
 from rlocs_core.localization.coarse import coarse_pose, verify_in_order
-from rlocs_core.localization.records import Candidate, Correspondences
+from rlocs_core.localization.records import Candidate, Correspondences, Failure
 from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.recipes import load_recipe
 from tests.conftest import DEFAULT_RECIPE
@@ -171,3 +171,28 @@ def test_a_query_localized_with_early_stop_is_within_the_thresholds(small_scene,
     record = result.to_json()
     assert record["retrieved"] == [c["name"] for c in record["candidates"]]
     assert all(c["num_matches"] > 0 or not c["verified"] for c in record["candidates"])
+
+
+class FailsOnMany:
+    """The pycolmap solver, failing on more than ``limit`` correspondences: a cluster whose
+    pooled final PnP finds no pose."""
+
+    def __init__(self, limit: int) -> None:
+        self.inner, self.limit = _solver(), limit
+        self.name, self.estimates_focal = self.inner.name, self.inner.estimates_focal
+
+    def solve(self, points2d, points3d, camera):
+        return None if len(points2d) > self.limit else self.inner.solve(points2d, points3d,
+                                                                        camera)
+
+
+def test_a_confirmed_cluster_without_a_final_pose_does_not_stop_the_query():
+    query, scene_map, n = _scene()
+    prepared = {"a": _right(0, 150), "b": _right(100, 250), "noise0": _unverifiable(0, n),
+                "noise1": _unverifiable(1, n)}
+    candidates = _candidates(list(prepared))
+    matching = Matching(prepared)
+    done, outcome = verify_in_order(query, candidates, _settings(batch=2), FailsOnMany(200),
+                                    scene_map, matching, timed([]))
+    assert matching.batches == [["a", "b"], ["noise0", "noise1"]] and done == candidates
+    assert outcome.fit is None and outcome.failure is Failure.NO_POSE
