@@ -15,7 +15,7 @@ from rlocs_core.localization.coarse import coarse_pose, verify_in_order
 from rlocs_core.localization.records import Candidate, Correspondences, Failure
 from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.recipes import load_recipe
-from tests.conftest import DEFAULT_RECIPE
+from tests.conftest import REPO
 from tests.test_coarse_stage import TRUTH, _scene, _solver
 
 
@@ -152,14 +152,13 @@ def test_inconsistent_early_stop_settings_are_rejected(settings, message):
         CoarseSettings(**settings)
 
 
-EARLY_STOP = ["localization.retrieval_top_k=8", "localization.coarse.early_stop.enabled=true",
-              "localization.coarse.early_stop.batch=2"]
-
-
 def test_a_query_localized_with_early_stop_is_within_the_thresholds(small_scene, small_map):
-    """End to end on the small street: every map image retrieved, two at a time."""
+    """End to end with the city recipe on the small street: its 50 candidates are all 8 map
+    images, verified 3 at a time."""
     scene_map = load_map(small_map)
-    localizer = Localizer(scene_map, load_recipe(DEFAULT_RECIPE, EARLY_STOP))
+    recipe = load_recipe(REPO / "recipes" / "city.yaml")
+    assert recipe.localization.coarse.early_stop.enabled
+    localizer = Localizer(scene_map, recipe)
     session = read_session(small_scene / "query_day", require_poses=False)
     truth = read_trajectories(small_scene / "ground_truth" / "query_day" / "trajectories.txt")
     image = session.images[0]
