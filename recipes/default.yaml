@@ -103,4 +103,8 @@ evaluation:
   thresholds: [[0.25, 2.0], [0.5, 5.0], [5.0, 10.0]]
 
 execution:
-  workers: 1
+  # Two queries (and two mapping images) at a time: each thread has its own plugins, so the
+  # poses are those of one worker, and one query's Python-bound matching and PnP overlap the
+  # other's extraction. On the 2-core machine a session's wall clock per query drops by a
+  # quarter to a third (docs/benchmarks.md, "Query sessions"); set it to your core count.
+  workers: 2

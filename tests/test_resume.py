@@ -35,7 +35,8 @@ from rlocs_core.localization.session import (
 from rlocs_core.maps.storage import FILES_KEY, MANIFEST, RECIPE_SNAPSHOT
 from rlocs_core.registry.recipes import load_recipe
 
-SUMMARY_TIMINGS = ("seconds_per_query", "seconds_per_stage", "map_load_seconds")
+SUMMARY_TIMINGS = ("seconds_per_query", "wall_seconds_per_query", "seconds_per_stage",
+                   "map_load_seconds")
 KILL_TIMEOUT_S = 120
 
 

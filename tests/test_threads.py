@@ -140,3 +140,26 @@ def test_threads_backend_localizes_a_session_as_one_worker_does(small_map, small
                                           second.cam_from_world.rotation)
             np.testing.assert_array_equal(first.cam_from_world.translation,
                                           second.cam_from_world.translation)
+
+
+def test_items_running_when_another_fails_are_reported_before_the_error():
+    """A journal keeps every query finished before a run fails, on any number of threads."""
+    started = threading.Barrier(2)
+
+    def work(item: int) -> int:
+        if item == 0:
+            started.wait(timeout=10)
+            raise ValueError("item 0 failed")
+        started.wait(timeout=10)
+        time.sleep(0.2)  # still running when item 0 fails
+        return item * 10
+
+    reported = []
+    with pytest.raises(ValueError, match="item 0 failed"):
+        for index, result in Executor(2, show_progress=False).map_unordered(work, [0, 1, 2, 3],
+                                                                            "items"):
+            reported.append((index, result))
+    # Item 1 was running: reported. Items 2 and 3 are cancelled, unless a thread took one up
+    # in the moment between item 0's failure and the cancelling: then it is reported too.
+    assert (1, 10) in reported
+    assert all(result == index * 10 and index != 0 for index, result in reported)

@@ -109,9 +109,28 @@ def _threaded(function: Callable[[Item], Result], items: list[Item], threads: in
     with ThreadPoolExecutor(threads) as pool:
         futures: dict[Future[Result], int] = {pool.submit(function, item): index
                                               for index, item in enumerate(items)}
+        reported: set[Future[Result]] = set()
         try:
             for future in as_completed(futures):
+                error = future.exception()
+                if error is not None:
+                    yield from _finish_running(futures, reported | {future})
+                    raise error
+                reported.add(future)
                 yield futures[future], future.result()
         finally:  # an error, or a caller that stopped reading: don't start the rest
             for future in futures:
                 future.cancel()
+
+
+def _finish_running(futures: dict[Future[Result], int], reported: set[Future[Result]]
+                    ) -> Iterator[tuple[int, Result]]:
+    """After an item failed: the rest is not started, and what other threads were already
+    doing is finished and reported, so that a journal keeps it and a resumed run need not
+    do it again (the error is raised after them)."""
+    for future in futures:
+        future.cancel()
+    running = [future for future in futures if future not in reported and not future.cancelled()]
+    for future in as_completed(running):
+        if future.exception() is None:
+            yield futures[future], future.result()
