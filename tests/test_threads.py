@@ -163,3 +163,18 @@ def test_items_running_when_another_fails_are_reported_before_the_error():
     # in the moment between item 0's failure and the cancelling: then it is reported too.
     assert (1, 10) in reported
     assert all(result == index * 10 and index != 0 for index, result in reported)
+
+
+def test_of_items_failing_together_the_first_in_order_is_raised():
+    """The message names the same file whichever thread failed first."""
+    both_started = threading.Barrier(2)
+
+    def work(item: int) -> int:
+        both_started.wait(timeout=10)
+        if item == 1:
+            raise ValueError("item 1 failed")
+        time.sleep(0.2)  # item 1 fails first
+        raise ValueError("item 0 failed")
+
+    with pytest.raises(ValueError, match="item 0 failed"):
+        list(Executor(2, show_progress=False).map_unordered(work, [0, 1], "items"))

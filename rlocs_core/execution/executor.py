@@ -114,8 +114,11 @@ def _threaded(function: Callable[[Item], Result], items: list[Item], threads: in
             for future in as_completed(futures):
                 error = future.exception()
                 if error is not None:
-                    yield from _finish_running(futures, reported | {future})
-                    raise error
+                    failures = {futures[future]: error}
+                    yield from _finish_running(futures, reported | {future}, failures)
+                    # Of the items that failed, the first in order: the same message
+                    # whichever thread was faster (items start in order).
+                    raise failures[min(failures)]
                 reported.add(future)
                 yield futures[future], future.result()
         finally:  # an error, or a caller that stopped reading: don't start the rest
@@ -123,14 +126,17 @@ def _threaded(function: Callable[[Item], Result], items: list[Item], threads: in
                 future.cancel()
 
 
-def _finish_running(futures: dict[Future[Result], int], reported: set[Future[Result]]
-                    ) -> Iterator[tuple[int, Result]]:
+def _finish_running(futures: dict[Future[Result], int], reported: set[Future[Result]],
+                    failures: dict[int, BaseException]) -> Iterator[tuple[int, Result]]:
     """After an item failed: the rest is not started, and what other threads were already
     doing is finished and reported, so that a journal keeps it and a resumed run need not
-    do it again (the error is raised after them)."""
+    do it again; those that fail too are added to ``failures`` (by item index)."""
     for future in futures:
         future.cancel()
     running = [future for future in futures if future not in reported and not future.cancelled()]
     for future in as_completed(running):
-        if future.exception() is None:
+        error = future.exception()
+        if error is None:
             yield futures[future], future.result()
+        else:
+            failures[futures[future]] = error
