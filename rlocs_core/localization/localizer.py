@@ -216,15 +216,7 @@ class Localizer:
         steps: list[str] = []
         feature = self.escalation.feature_for(pixels, steps, timed)
         query = self._query(name, pixels, intrinsics, feature, timed, image_path)
-        candidates, coarse = self._first_tier(query, pixels, descriptor, steps, timed)
-        if coarse is None:
-            if descriptor is None:
-                descriptor = timed("retrieval", lambda: describe_query(
-                    self.components.global_descriptor, query, pixels))
-            candidates, coarse = self._candidate_poses(query, descriptor, candidates, timed)
-            if coarse.fit is None:
-                candidates, coarse = self.escalation.escalate(query, descriptor, candidates,
-                                                              coarse, steps, timed)
+        candidates, coarse, descriptor = self._coarse(query, pixels, descriptor, steps, timed)
         result = QueryResult(name, None, coarse.failure, candidates, coarse.reranked,
                              coarse.winning_cluster, seconds=timed.seconds, escalation=steps,
                              intrinsics=intrinsics)
@@ -235,6 +227,25 @@ class Localizer:
                 descriptor = describe_query(self.components.global_descriptor, query, pixels)
             result = self._learned_attempt(result, pixels, intrinsics, descriptor, image_path)
         return result
+
+    def _coarse(self, query: Query, pixels: np.ndarray, descriptor: np.ndarray | None,
+                steps: list[str], timed
+                ) -> tuple[list[Candidate], CoarseOutcome, np.ndarray | None]:
+        """Modules II-III and the escalation steps before Module IV: the first tier where its
+        pose stands; else retrieval with the global descriptor, the candidates' poses and,
+        without a pose, more candidates and growing. The global descriptor is returned too
+        (None where the first tier's pose stood, so it was never computed)."""
+        candidates, coarse = self._first_tier(query, pixels, descriptor, steps, timed)
+        if coarse is not None:
+            return candidates, coarse, descriptor
+        if descriptor is None:
+            descriptor = timed("retrieval", lambda: describe_query(
+                self.components.global_descriptor, query, pixels))
+        candidates, coarse = self._candidate_poses(query, descriptor, candidates, timed)
+        if coarse.fit is None:
+            candidates, coarse = self.escalation.escalate(query, descriptor, candidates, coarse,
+                                                          steps, timed)
+        return candidates, coarse, descriptor
 
     def _first_tier(self, query: Query, pixels: np.ndarray, descriptor: np.ndarray | None,
                     steps: list[str], timed) -> tuple[list[Candidate], CoarseOutcome | None]:
