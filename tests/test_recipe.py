@@ -69,6 +69,10 @@ def test_overrides_apply_last():
         ({"local_feature": {"params": {"max_kps": 5}}},
          r"local_feature\.params: max_kps: Extra inputs are not permitted; allowed keys here: "
          r"max_keypoints"),
+        ({"localization": {"coarse": {"pose": "pooled", "rerank": False,
+                                      "clustering": {"method": "none"}}}},
+         r"first_global_descriptor: its pose stands where candidates agree, and "
+         r"localization\.coarse\.pose: pooled makes no candidate poses"),
     ],
 )
 def test_bad_values_name_the_file_and_key(tmp_path, change, expected):

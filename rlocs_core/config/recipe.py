@@ -68,6 +68,15 @@ class Recipe(StrictModel):
                              "remove mapping.exclude_labels")
         return self
 
+    @model_validator(mode="after")
+    def _first_tier_needs_clusters(self) -> Recipe:
+        if self.first_global_descriptor is not None and \
+                self.localization.coarse.pose == "pooled":
+            raise ValueError("first_global_descriptor: its pose stands where candidates agree, "
+                             "and localization.coarse.pose: pooled makes no candidate poses; "
+                             "set first_global_descriptor: null, or coarse.pose: per_candidate")
+        return self
+
     def components(self) -> dict[str, Component]:
         """The single-plugin stages the recipe sets (optional ones left out when unset)."""
         stages = {stage: getattr(self, stage) for stage in COMPONENT_KINDS}
