@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import platform
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -108,6 +109,21 @@ def print_runs(runs: list[RecipeRun], stages: list[str]) -> None:
     for run in runs:
         print(f"{run.row().label:<{label_width}}"
               + "".join(f"{run.seconds_per_stage.get(s, 0.0):>12.3f}" for s in stages))
+
+
+def alternate_trees(scenes: list[str], baseline: Path | None,
+                    run: Callable[[Path, str], dict[str, Any]]
+                    ) -> tuple[dict[str, Path], dict[str, dict[str, Any]]]:
+    """``run(tree, scene)`` for this tree and ``baseline`` (another source tree, if given),
+    scene by scene alternately, so that both meet the same machine: the trees by label, and
+    {label: {scene: result}}."""
+    trees = {"this": REPO, **({"baseline": baseline.resolve()} if baseline else {})}
+    results: dict[str, dict[str, Any]] = {name: {} for name in trees}
+    for scene in scenes:
+        for name, tree in trees.items():
+            print(f"{name}: {scene} ...", flush=True)
+            results[name][scene] = run(tree, scene)
+    return trees, results
 
 
 def write_results(path: Path, payload: dict[str, Any]) -> None:

@@ -32,7 +32,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from bench_common import REPO, STRECHA, STRECHA_SCENES, write_results
+from bench_common import STRECHA, STRECHA_SCENES, alternate_trees, write_results
 
 RESULTS = Path(__file__).resolve().parent / "results" / "query_profile.json"
 
@@ -173,12 +173,8 @@ def main() -> None:
     parser.add_argument("--baseline", type=Path, help="another source tree, profiled alike")
     parser.add_argument("--json", type=Path, default=RESULTS)
     args = parser.parse_args()
-    trees = {"this": REPO, **({"baseline": args.baseline.resolve()} if args.baseline else {})}
-    results: dict[str, dict[str, Any]] = {name: {} for name in trees}
-    for scene in args.scenes:
-        for name, tree in trees.items():
-            print(f"{name}: {scene} ...", flush=True)
-            results[name][scene] = run_worker(tree, scene, args)
+    trees, results = alternate_trees(args.scenes, args.baseline,
+                                     lambda tree, scene: run_worker(tree, scene, args))
     print_table(results)
     write_results(args.json, {"recipe": args.recipe, "repeats": args.repeats,
                               "threads": args.threads,
