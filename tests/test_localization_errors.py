@@ -110,10 +110,13 @@ def test_pooled_pose_with_dbscan_is_rejected_with_the_fix(capsys):
     assert "localization.coarse" in err
     assert "clustering.method: none" in err and "rerank: false" in err
     assert "pose: per_candidate" in err
-    # and the fix it names is accepted
-    code, err = recipe_check(capsys, "localization.coarse.pose=pooled",
-                             "localization.coarse.clustering.method=none",
-                             "localization.coarse.rerank=false")
+    # the fix it names is taken, and then the default's first tier, which needs candidate
+    # poses, is named with its own fix
+    pooled = ["localization.coarse.pose=pooled", "localization.coarse.clustering.method=none",
+              "localization.coarse.rerank=false"]
+    code, err = recipe_check(capsys, *pooled)
+    assert code != 0 and "set first_global_descriptor: null" in err
+    code, err = recipe_check(capsys, *pooled, "first_global_descriptor=null")
     assert code == 0 and err == ""
 
 
