@@ -20,6 +20,7 @@ from rlocs_core.localization.records import Candidate, Correspondences, Failure,
 from rlocs_core.maps.scene_map import SceneMap
 
 T = TypeVar("T")
+# A stage clock (``localizer.StageClock``): runs the step, adds its seconds to the stage's.
 Timed = Callable[[str, Callable[[], T]], T]
 
 

@@ -13,9 +13,6 @@ recorded, in order, in ``QueryResult.escalation``. Triggers and thresholds: docs
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import TypeVar
-
 import numpy as np
 
 from rlocs_core.config.recipe import COMPONENT_KINDS, Recipe
@@ -23,7 +20,7 @@ from rlocs_core.config.settings import EscalationSettings, LocalizationSettings
 from rlocs_core.errors import InputError, PluginError
 from rlocs_core.interfaces import LocalFeature
 from rlocs_core.localization.candidates import CandidateMatcher, Retriever
-from rlocs_core.localization.coarse import CoarseOutcome, coarse_pose
+from rlocs_core.localization.coarse import CoarseOutcome, Timed, coarse_pose
 from rlocs_core.localization.conditioning import needs_conditioning, query_statistics
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Candidate, Failure, PoseFit
@@ -42,8 +39,6 @@ SECOND_RETRIEVAL = "second_retrieval"
 STEPS = (CONDITIONED, SECOND_RETRIEVAL, MORE_CANDIDATES, GROWN, LEARNED)
 # The coarse failures that mean "no candidate gave a pose": more candidates may.
 _NO_CANDIDATE_POSE = (Failure.NO_MATCHES, Failure.NO_CANDIDATE_POSE, Failure.ALL_CANDIDATES_NOISE)
-T = TypeVar("T")
-Timed = Callable[[str, Callable[[], T]], T]
 
 
 def conditioned_feature(recipe: Recipe, registry: Registry | None = None) -> LocalFeature | None:

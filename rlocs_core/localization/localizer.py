@@ -23,7 +23,7 @@ from rlocs_core.io.images import check_image_size, read_image
 from rlocs_core.io.intrinsics import QueryIntrinsics
 from rlocs_core.io.sessions import SessionImage, query_intrinsics
 from rlocs_core.localization.candidates import CandidateMatcher, Retriever, describe_query
-from rlocs_core.localization.coarse import CoarseOutcome, verify_in_order
+from rlocs_core.localization.coarse import CoarseOutcome, Timed, verify_in_order
 from rlocs_core.localization.confidence import ConfidenceModel
 from rlocs_core.localization.escalation import CONDITIONED, LEARNED, SECOND_RETRIEVAL, Escalation
 from rlocs_core.localization.query import Query
@@ -229,7 +229,7 @@ class Localizer:
         return result
 
     def _coarse(self, query: Query, pixels: np.ndarray, descriptor: np.ndarray | None,
-                steps: list[str], timed
+                steps: list[str], timed: Timed
                 ) -> tuple[list[Candidate], CoarseOutcome, np.ndarray | None]:
         """Modules II-III and the escalation steps before Module IV: the first tier where its
         pose stands; else retrieval with the global descriptor, the candidates' poses and,
@@ -248,7 +248,8 @@ class Localizer:
         return candidates, coarse, descriptor
 
     def _first_tier(self, query: Query, pixels: np.ndarray, descriptor: np.ndarray | None,
-                    steps: list[str], timed) -> tuple[list[Candidate], CoarseOutcome | None]:
+                    steps: list[str], timed: Timed
+                    ) -> tuple[list[Candidate], CoarseOutcome | None]:
         """The first tier's candidates and coarse outcome where its pose stands; else the
         candidates it matched (none where it did not run) and None. It does not run for a
         conditioned query, nor where the caller has the global descriptor (the learned step)."""
@@ -263,7 +264,7 @@ class Localizer:
         return candidates, None
 
     def _candidate_poses(self, query: Query, descriptor: np.ndarray, matched: list[Candidate],
-                         timed) -> tuple[list[Candidate], CoarseOutcome]:
+                         timed: Timed) -> tuple[list[Candidate], CoarseOutcome]:
         """Retrieval with the global descriptor, 2D-3D matching (those ``matched`` already
         are reused) and the coarse stage."""
         candidates = timed("retrieval", lambda: self.retriever.retrieve(

@@ -18,7 +18,7 @@ import numpy as np
 from rlocs_core.config.recipe import Recipe
 from rlocs_core.interfaces import GlobalDescriptor, ObservationFilter, PoseSolver
 from rlocs_core.localization.candidates import CandidateMatcher, Retriever, describe_query
-from rlocs_core.localization.coarse import CoarseOutcome, coarse_pose
+from rlocs_core.localization.coarse import CoarseOutcome, Timed, verify_in_order
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Candidate
 from rlocs_core.maps.scene_map import SceneMap
@@ -38,14 +38,13 @@ class FirstTier:
 
     def attempt(self, query: Query, pixels: np.ndarray, matcher: CandidateMatcher,
                 solver: PoseSolver, filters: list[ObservationFilter],
-                timed) -> tuple[list[Candidate], CoarseOutcome]:
-        """The first tier's candidates, matched, and their coarse outcome."""
+                timed: Timed) -> tuple[list[Candidate], CoarseOutcome]:
+        """The first tier's candidates, matched, and their coarse outcome (in retrieval
+        order and stopping early where ``coarse.early_stop`` says so, as the second tier)."""
         candidates = timed("retrieval", lambda: self.retriever.retrieve(
             describe_query(self.descriptor, query, pixels), self.settings.retrieval_top_k))
-        timed("matching", lambda: matcher.match_all(query, candidates, filters))
-        coarse = timed("pose", lambda: coarse_pose(query, candidates, self.settings.coarse,
-                                                   solver, self.map))
-        return candidates, coarse
+        return verify_in_order(query, candidates, self.settings.coarse, solver, self.map,
+                               lambda batch: matcher.match_all(query, batch, filters), timed)
 
     def stands(self, coarse: CoarseOutcome, candidates: list[Candidate]) -> bool:
         """Whether the first tier's pose is kept: a pose, from a cluster of
