@@ -115,3 +115,13 @@ def test_a_damaged_first_tier_file_is_named(small_map, tmp_path):
     # The sizes the manifest records catch a cut file first; either way the file is named.
     with pytest.raises(InputError, match=r"first_global_descriptors\.npy"):
         load_map(copy)
+
+
+def test_the_learned_part_has_no_first_tier_of_its_own(learned_small_map):
+    """The learned step is given the first attempt's global descriptor: its part stores no
+    second copy of the first tier's descriptors."""
+    scene_map = load_map(learned_small_map)
+    assert scene_map.first_global_descriptors is not None
+    assert scene_map.learned is not None and scene_map.learned.first_global_descriptors is None
+    assert scene_map.learned.manifest.first_global_descriptor is None
+    assert not (learned_small_map / "learned" / FIRST_GLOBAL_DESCRIPTORS).exists()

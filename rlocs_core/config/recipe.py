@@ -90,7 +90,8 @@ class Recipe(StrictModel):
         """The recipe of the map's learned part and of escalation's last step (docs/night.md),
         or None where the step is off: this recipe with the learned local feature and matcher,
         localizing from the candidates the earlier steps reached, its only escalation the
-        grow step (conditioning is the first feature's, and the step does not recurse)."""
+        grow step (conditioning is the first feature's, and the step does not recurse), and
+        no first tier (it is given the first attempt's global descriptor)."""
         escalation = self.localization.escalation
         learned = escalation.learned
         if not (escalation.enabled and learned.enabled):
@@ -107,7 +108,8 @@ class Recipe(StrictModel):
         })
         return self.model_copy(update={
             "name": f"{self.name}+learned", "local_feature": learned.local_feature,
-            "matcher": learned.matcher, "localization": localization})
+            "matcher": learned.matcher, "localization": localization,
+            "first_global_descriptor": None})
 
 
 

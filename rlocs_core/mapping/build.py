@@ -155,8 +155,10 @@ def _map_part(recipe: Recipe, components: Components, features: dict[str, Featur
         point_ids=points.point_ids,
         point_attributes=attributes,
         global_state=shared.global_state,
-        first_global_descriptors=shared.first_global_descriptors,
-        first_global_state=shared.first_global_state,
+        # Only the map's own part has a first tier; the learned step never retrieves.
+        **({} if components.first_global_descriptor is None else {
+            "first_global_descriptors": shared.first_global_descriptors,
+            "first_global_state": shared.first_global_state}),
         manifest=_manifest(recipe, session, components, features, len(points.points3d)),
         recipe_yaml=snapshot_to_yaml(recipe_snapshot(recipe, shared.registry)),
     )

@@ -72,7 +72,10 @@ class Components:
         identities = {**self.identities, **{
             stage: registry.get(COMPONENT_KINDS[stage], getattr(learned, stage).plugin).identity(
                 getattr(learned, stage).params) for stage in LEARNED_STAGES}}
-        return dataclasses.replace(self, identities=identities, **built)
+        # The step reuses the first attempt's global descriptor: no first tier of its own.
+        identities.pop("first_global_descriptor", None)
+        return dataclasses.replace(self, identities=identities, first_global_descriptor=None,
+                                   **built)
 
 
 def build_component(recipe: Recipe, stage: str, registry: Registry | None = None) -> Any:
