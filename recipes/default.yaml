@@ -57,6 +57,15 @@ localization:
   retrieval_top_k: 3
   min_inliers: 12
   match_triangulated_only: true
+  first_tier:
+    min_agreeing_candidates: 2
+    # The first tier matches the query once with the union of its candidates' 3D points, each
+    # with the descriptor of the best-retrieved image that sees it, instead of once per image:
+    # they share about half their points, so matching costs 35-45% less (docs/benchmarks.md,
+    # "Query profile, third round"). auto: union where the matcher matches descriptors alone,
+    # as mnn does. A query the first tier leaves is matched per candidate, as the paper does:
+    # under night the union's ratio test keeps fewer matches.
+    candidate_matching: auto
   coarse:
     pose: per_candidate
     clustering: {method: dbscan, position_scale_m: 1.0, rotation_scale_deg: 10.0}

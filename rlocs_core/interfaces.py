@@ -91,6 +91,14 @@ class Matcher(Plugin):
                 f"{feature_plugin!r}; set local_feature.plugin to {cls.accepts_features[0]!r}, "
                 f"or choose a matcher for {feature_plugin!r} (e.g. mnn)")
 
+    @classmethod
+    def reads_descriptors_only(cls, params: dict[str, Any]) -> bool:
+        """Whether ``match``, with ``params`` (validated), reads the descriptors (and the
+        hybrid's parts) alone, not the keypoints, scores or image sizes. Only then may the
+        core match the query with the union of several map images' features at once
+        (``localization.candidate_matching: union``). The default: False."""
+        return False
+
     @abstractmethod
     def match(self, a: Features, b: Features) -> Matches:
         """Index pairs (i in a, j in b) with a score each (higher is better)."""

@@ -217,6 +217,14 @@ class HybridMatcher(Matcher):
                 return f"matcher.params.matchers[{index}] (for feature {index}): {mismatch}"
         return None
 
+    @classmethod
+    def reads_descriptors_only(cls, params: dict[str, Any]) -> bool:
+        from rlocs_core.registry.discovery import default_registry
+
+        registry = default_registry()
+        return all(registry.get("matcher", matcher["plugin"]).cls.reads_descriptors_only(
+            matcher["params"]) for matcher in params["matchers"])
+
     def match(self, a: Features, b: Features) -> Matches:
         layout_a = HybridFeatureLayout.of(a, len(self.parts))
         layout_b = HybridFeatureLayout.of(b, len(self.parts))

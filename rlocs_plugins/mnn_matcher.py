@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -25,6 +27,10 @@ class MutualNearestNeighbourMatcher(Matcher):
 
     name = "mnn"
     Params = MnnParams
+
+    @classmethod
+    def reads_descriptors_only(cls, params: dict[str, Any]) -> bool:
+        return True
 
     def match(self, a: Features, b: Features) -> Matches:
         if len(a) == 0 or len(b) == 0:

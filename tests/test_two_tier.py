@@ -8,6 +8,7 @@ import shutil
 import numpy as np
 import pytest
 
+from rlocs_core.config.settings import LocalizationSettings
 from rlocs_core.errors import InputError
 from rlocs_core.geometry import Pose
 from rlocs_core.io.sessions import read_session
@@ -15,7 +16,7 @@ from rlocs_core.localization import Localizer
 from rlocs_core.localization.coarse import CoarseOutcome
 from rlocs_core.localization.escalation import CONDITIONED, SECOND_RETRIEVAL
 from rlocs_core.localization.records import Candidate, Correspondences, PoseFit
-from rlocs_core.localization.two_tier import agreeing_candidates, reuse_matches
+from rlocs_core.localization.two_tier import agreeing_candidates, pose_stands, reuse_matches
 from rlocs_core.maps.storage import FIRST_GLOBAL_DESCRIPTORS, load_map
 from rlocs_core.registry.recipes import load_recipe
 from tests.conftest import DEFAULT_RECIPE
@@ -41,9 +42,21 @@ def test_the_first_tier_stands_only_where_verified_candidates_agree():
     assert agreeing([candidate(0, 40, 0), candidate(1, 30, 0)], None) == 0
 
 
+def test_a_first_tier_pose_with_too_few_inliers_does_not_stand():
+    candidates = [candidate(0, 40, 0), candidate(1, 30, 0)]
+    settings = LocalizationSettings()
+    fit = PoseFit(Pose(np.eye(3), np.zeros(3)), Correspondences.empty(),
+                  np.ones(settings.min_inliers, bool))
+    assert pose_stands(CoarseOutcome(fit, None, 0), candidates, settings)
+    fit.inlier_mask[0] = False  # one inlier short: the query would be refused
+    assert not pose_stands(CoarseOutcome(fit, None, 0), candidates, settings)
+    assert not pose_stands(CoarseOutcome(None, None, 0), candidates, settings)
+
+
 def test_reuse_matches_copies_the_matches_of_images_matched_already():
     earlier = Candidate("a", 1, 0.5, num_matches=7, num_semantic_rejected=2,
-                        correspondences=Correspondences(np.arange(5), np.arange(5)))
+                        correspondences=Correspondences(np.arange(5), np.arange(5)),
+                        match_group=("a",))
     new = [Candidate("b", 0, 0.9), Candidate("a", 1, 0.8)]
     unmatched = reuse_matches(new, [earlier])
     assert [c.name for c in unmatched] == ["b"]

@@ -251,6 +251,10 @@ class FirstTierSettings(StrictModel):
     min_agreeing_candidates: PositiveInt = Field(
         2, description="verified candidates in the winning cluster for the first tier's pose "
         "to stand; below it the query is retrieved again with global_descriptor")
+    candidate_matching: Literal["per_candidate", "union", "auto"] = Field(
+        "per_candidate", description="how the first tier's candidates are matched: "
+        "per_candidate, with each candidate image; union: once, with the union of their 3D "
+        "points; auto: union where the matcher allows it, resolved when the recipe is loaded")
 
 
 class LocalizationSettings(StrictModel):
@@ -264,6 +268,15 @@ class LocalizationSettings(StrictModel):
     confidence_model: Path | None = Field(
         None, description="the per-query confidence model (JSON written by "
         "benchmarks/calibrate_confidence.py); null: the one shipped, fitted for default.yaml")
+
+    @model_validator(mode="after")
+    def _union_matches_points(self) -> LocalizationSettings:
+        if self.first_tier.candidate_matching == "union" and not self.match_triangulated_only:
+            raise ValueError(
+                "first_tier.candidate_matching: union matches the query with the candidates' "
+                "3D points, so it needs match_triangulated_only: true; set it, or "
+                "first_tier.candidate_matching: auto or per_candidate")
+        return self
 
 
 class EvaluationSettings(StrictModel):

@@ -61,7 +61,15 @@ def describe_query(descriptor: GlobalDescriptor, query: Query, pixels: np.ndarra
 
 
 class CandidateMatcher:
-    """2D-2D matches of the query with a map image, turned into 2D-3D through its tracks."""
+    """2D-2D matches of the query with map images, turned into 2D-3D through their tracks.
+
+    ``match_all(..., union=True)`` (the first tier's ``candidate_matching: union``) searches
+    the candidates matched together once: the query against the union of their 3D points,
+    each point once (``union_of_points``), and each candidate keeps the matches of the
+    points it sees. A point several candidates see, as most are, is then compared once
+    instead of once per candidate; a candidate's matches depend on those it was matched with
+    (``match_group``).
+    """
 
     def __init__(self, scene_map: SceneMap, matcher: Matcher, triangulated_only: bool) -> None:
         self.map = scene_map
@@ -82,28 +90,67 @@ class CandidateMatcher:
         return features, ids
 
     def match_all(self, query: Query, candidates: list[Candidate],
-                  filters: list[ObservationFilter]) -> None:
-        """``match`` for each candidate."""
+                  filters: list[ObservationFilter], union: bool = False) -> None:
+        """Fill each candidate's 2D-3D correspondences (after the pose-free filters): one
+        search per candidate, or with ``union`` one for all of them."""
+        if union and len(candidates) > 1:
+            self._match_union(query, candidates, filters)
+            return
         for candidate in candidates:
-            self.match(query, candidate, filters)
+            with substep(f"candidate-{candidate.rank}"):
+                with substep("target"):
+                    features, ids = self._target(candidate.name)
+                found = self._search(query, features, ids)
+                _keep(query, candidate, found, filters, self.map)
+            candidate.match_group = (candidate.name,)
 
-    def match(self, query: Query, candidate: Candidate,
-              filters: list[ObservationFilter]) -> None:
-        """Fill the candidate's 2D-3D correspondences (after the pose-free filters)."""
-        with substep(f"candidate-{candidate.rank}"):
+    def _match_union(self, query: Query, candidates: list[Candidate],
+                     filters: list[ObservationFilter]) -> None:
+        with substep("union"):
             with substep("target"):
-                features, ids = self._target(candidate.name)
-            with substep("match"):
-                matches = self.matcher.match(query.features, features)
-            points = ids[matches.indices[:, 1]]
-            triangulated = points >= 0
-            found = Correspondences(matches.indices[triangulated, 0].astype(np.int64),
-                                    points[triangulated].astype(np.int64))
-            with substep("filters"):
-                kept = filter_matches(filters, query, found, self.map, pose=None)
-        candidate.num_matches = len(found)
-        candidate.num_semantic_rejected = len(found) - len(kept)
-        candidate.correspondences = kept
+                targets = [self._target(c.name) for c in candidates]
+                features, ids = union_of_points(targets)
+            found = self._search(query, features, ids)
+        group = tuple(c.name for c in candidates)
+        for candidate, (_, seen) in zip(candidates, targets, strict=True):
+            mine = np.isin(found.points, seen)
+            _keep(query, candidate, Correspondences(found.keypoints[mine], found.points[mine]),
+                  filters, self.map)
+            candidate.match_group = group
+
+    def _search(self, query: Query, features: Features, ids: np.ndarray) -> Correspondences:
+        """The matcher's matches of the query with ``features``, those with a 3D point."""
+        with substep("match"):
+            matches = self.matcher.match(query.features, features)
+        points = ids[matches.indices[:, 1]]
+        triangulated = points >= 0
+        return Correspondences(matches.indices[triangulated, 0].astype(np.int64),
+                               points[triangulated].astype(np.int64))
+
+
+def _keep(query: Query, candidate: Candidate, found: Correspondences,
+          filters: list[ObservationFilter], scene_map: SceneMap) -> None:
+    """The candidate's correspondences: ``found``, after the pose-free filters."""
+    with substep("filters"):
+        kept = filter_matches(filters, query, found, scene_map, pose=None)
+    candidate.num_matches = len(found)
+    candidate.num_semantic_rejected = len(found) - len(kept)
+    candidate.correspondences = kept
+
+
+def union_of_points(targets: list[tuple[Features, np.ndarray]]) -> tuple[Features, np.ndarray]:
+    """The features of the 3D points the targets (features, point ids) see, each point once,
+    with the descriptor of the first target that sees it: the best-retrieved view. Keypoints
+    of several images are mixed, so only a matcher of descriptors alone can take them."""
+    ids = np.concatenate([point_ids for _, point_ids in targets])
+    points, first = np.unique(ids, return_index=True)
+    parts = [features for features, _ in targets]
+    part = None if parts[0].part is None else np.concatenate([f.part for f in parts])[first]
+    union = Features(np.concatenate([f.keypoints for f in parts])[first],
+                     np.concatenate([f.scores for f in parts])[first],
+                     np.concatenate([f.descriptors for f in parts])[first],
+                     parts[0].metric, parts[0].image_size, part, parts[0].part_widths)
+    return union, points
 
 
 def solve(solver: PoseSolver, query: Query, matches: Correspondences,

@@ -100,6 +100,8 @@ class Candidate:
     fit: PoseFit | None = None
     verified: bool = False
     cluster: int = -1  # -1: in no cluster (noise, unverified, or clustering off)
+    #: the candidates matched together with this one (``CandidateMatcher``), itself included
+    match_group: tuple[str, ...] = ()
 
     @property
     def num_inliers(self) -> int:

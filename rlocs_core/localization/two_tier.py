@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from rlocs_core.config.recipe import Recipe
+from rlocs_core.config.settings import LocalizationSettings
 from rlocs_core.interfaces import GlobalDescriptor, ObservationFilter, PoseSolver
 from rlocs_core.localization.candidates import CandidateMatcher, Retriever, describe_query
 from rlocs_core.localization.coarse import CoarseOutcome, Timed, verify_in_order
@@ -43,14 +44,24 @@ class FirstTier:
         order and stopping early where ``coarse.early_stop`` says so, as the second tier)."""
         candidates = timed("retrieval", lambda: self.retriever.retrieve(
             describe_query(self.descriptor, query, pixels), self.settings.retrieval_top_k))
+        union = self.settings.first_tier.candidate_matching == "union"
         return verify_in_order(query, candidates, self.settings.coarse, solver, self.map,
-                               lambda batch: matcher.match_all(query, batch, filters), timed)
+                               lambda batch: matcher.match_all(query, batch, filters, union),
+                               timed)
 
     def stands(self, coarse: CoarseOutcome, candidates: list[Candidate]) -> bool:
-        """Whether the first tier's pose is kept: a pose, from a cluster of
-        ``min_agreeing_candidates`` verified candidates or more."""
-        return (coarse.fit is not None and agreeing_candidates(coarse, candidates)
-                >= self.settings.first_tier.min_agreeing_candidates)
+        """``pose_stands`` under this recipe's settings."""
+        return pose_stands(coarse, candidates, self.settings)
+
+
+def pose_stands(coarse: CoarseOutcome, candidates: list[Candidate],
+                settings: LocalizationSettings) -> bool:
+    """Whether the first tier's pose is kept: a pose with ``min_inliers`` inliers (one with
+    fewer would be refused, where the second tier may still find one), from a cluster of
+    ``first_tier.min_agreeing_candidates`` verified candidates or more."""
+    return (coarse.fit is not None and coarse.fit.num_inliers >= settings.min_inliers
+            and agreeing_candidates(coarse, candidates)
+            >= settings.first_tier.min_agreeing_candidates)
 
 
 def agreeing_candidates(coarse: CoarseOutcome, candidates: list[Candidate]) -> int:
@@ -67,16 +78,19 @@ def first_retriever(scene_map: SceneMap, recipe: Recipe) -> Retriever:
 
 
 def reuse_matches(candidates: list[Candidate], matched: list[Candidate]) -> list[Candidate]:
-    """Copy the 2D-3D matches of ``matched`` into the candidates of the same image; the
-    candidates left unmatched are returned."""
+    """Copy the 2D-3D matches of ``matched`` into the candidates of the same image where
+    they were matched alone, as the second tier matches (``match_group``): matches from a
+    union search depend on the other candidates and its ratio test, so they are not reused.
+    The candidates left unmatched are returned."""
     held = {c.name: c for c in matched}
     unmatched = []
     for candidate in candidates:
         earlier = held.get(candidate.name)
-        if earlier is None:
+        if earlier is None or earlier.match_group != (candidate.name,):
             unmatched.append(candidate)
             continue
         candidate.num_matches = earlier.num_matches
         candidate.num_semantic_rejected = earlier.num_semantic_rejected
         candidate.correspondences = earlier.correspondences
+        candidate.match_group = earlier.match_group
     return unmatched

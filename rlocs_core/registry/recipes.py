@@ -39,6 +39,7 @@ def load_recipe(
         _resolve_component(registry, FILTER_KIND, where, component, blame)
     _check_matcher_accepts(registry, recipe.local_feature, recipe.matcher, "", blame)
     _resolve_learned_step(registry, recipe, blame)
+    _resolve_candidate_matching(registry, recipe, blame)
     return recipe
 
 
@@ -70,6 +71,28 @@ def _check_matcher_accepts(registry: Registry, feature: Component, matcher: Comp
     if mismatch is not None:
         where = f"{prefix}matcher.plugin"
         raise RecipeError(f"{blame(where)}: {where}: {mismatch}")
+
+
+def _resolve_candidate_matching(registry: Registry, recipe: Recipe,
+                                blame: Callable[[str], str]) -> None:
+    """``localization.first_tier.candidate_matching: auto`` becomes ``union`` where the
+    matcher reads descriptors alone (``Matcher.reads_descriptors_only``) and only triangulated
+    keypoints are matched, else ``per_candidate``; an explicit ``union`` with another matcher
+    is an error."""
+    localization = recipe.localization
+    settings = localization.first_tier
+    able = registry.get("matcher", recipe.matcher.plugin).cls.reads_descriptors_only(
+        recipe.matcher.params)
+    if settings.candidate_matching == "auto":
+        union = able and localization.match_triangulated_only
+        settings.candidate_matching = "union" if union else "per_candidate"
+    elif settings.candidate_matching == "union" and not able:
+        raise RecipeError(
+            f"{blame('matcher.plugin')}: matcher.plugin: {recipe.matcher.plugin!r} reads the "
+            "keypoints of the two images it matches, and localization.first_tier."
+            "candidate_matching: union gives it the points of several images at once; set "
+            "that key to auto or per_candidate, or use a matcher of descriptors alone (e.g. "
+            "mnn)")
 
 
 def _resolve_component(
