@@ -15,10 +15,12 @@ local_feature:
   params:
     max_keypoints: 4096
     root_sift: true
-    # Detected at 1024 px on the longer side: a third of full-size SIFT's time on Strecha's
-    # 1536 px, and fewer keypoints to match, at the same recall by day, at night and under
-    # relighting (docs/benchmarks.md, "Query profile"). Smaller images are taken as they are.
-    max_size: 1024
+    # Detected at 768 px on the longer side (OpenCV's SIFT doubles it for its first octave):
+    # a fifth of full-size SIFT's time on Strecha's 1536 px, and fewer keypoints to match, at
+    # the same recall and precision by day and at every night level, medians within a few
+    # mm of 1024 px (docs/benchmarks.md, "Query profile, third round"). Smaller images are
+    # taken as they are.
+    max_size: 768
 
 matcher:
   plugin: mnn
