@@ -111,6 +111,8 @@ def test_union_needs_a_matcher_of_descriptors_alone(tmp_path):
     ("default.yaml", ["localization.match_triangulated_only=false"], "per_candidate"),
     ("aliked-lightglue.yaml", ["localization.first_tier.candidate_matching=auto"],
      "per_candidate"),
+    # A hybrid matcher reads descriptors alone where each of its matchers does.
+    ("hybrid-r2d2-sift.yaml", ["localization.first_tier.candidate_matching=auto"], "union"),
 ])
 def test_auto_is_resolved_when_the_recipe_is_loaded(base, overrides, resolved):
     recipe = load_recipe(REPO / "recipes" / base, overrides)
@@ -121,3 +123,14 @@ def test_union_needs_triangulated_points_only():
     with pytest.raises(RecipeError, match="match_triangulated_only: true"):
         load_recipe(DEFAULT_RECIPE, ["localization.match_triangulated_only=false",
                                      "localization.first_tier.candidate_matching=union"])
+
+
+def test_a_hybrid_with_a_lightglue_part_is_matched_per_candidate(tmp_path):
+    recipe = tmp_path / "hybrid-lightglue.yaml"
+    recipe.write_text(
+        f"extends: {REPO / 'recipes' / 'hybrid-r2d2-sift.yaml'}\nname: x\n"
+        "local_feature: {plugin: hybrid, params: {features: [{plugin: aliked, params: "
+        "{weights: aliked-n16.pth}}, {plugin: sift}]}}\n"
+        "matcher: {plugin: hybrid, params: {matchers: [{plugin: lightglue}, {plugin: mnn}]}}\n"
+        "localization: {first_tier: {candidate_matching: auto}}\n")
+    assert load_recipe(recipe).localization.first_tier.candidate_matching == "per_candidate"
