@@ -3,6 +3,7 @@ evaluation at any thresholds, and per-query diagnostics read back from ``queries
 
 from __future__ import annotations
 
+import argparse
 import json
 import platform
 from collections.abc import Callable
@@ -124,6 +125,31 @@ def alternate_trees(scenes: list[str], baseline: Path | None,
             print(f"{name}: {scene} ...", flush=True)
             results[name][scene] = run(tree, scene)
     return trees, results
+
+
+def comparison_parser(doc: str, scenes: list[str], repeats: int,
+                      results: Path) -> argparse.ArgumentParser:
+    """The arguments every before/after script takes (``compare_trees``): ``--scenes``,
+    ``--repeats``, ``--baseline`` (another source tree, run alike) and ``--json``."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--scenes", nargs="+", default=scenes)
+    parser.add_argument("--repeats", type=int, default=repeats)
+    parser.add_argument("--baseline", type=Path, help="another source tree, run alike")
+    parser.add_argument("--json", type=Path, default=results)
+    return parser
+
+
+def compare_trees(args: argparse.Namespace, run: Callable[[Path, str], dict[str, Any]],
+                  show: Callable[[dict[str, dict[str, Any]]], None],
+                  settings: dict[str, Any]) -> None:
+    """``run(tree, scene)`` on this tree and ``args.baseline`` alternately
+    (``alternate_trees``), ``show`` the results, and write them to ``args.json`` with the
+    script's ``settings``, the repeats and the trees."""
+    trees, results = alternate_trees(args.scenes, args.baseline, run)
+    show(results)
+    write_results(args.json, {**settings, "repeats": args.repeats,
+                              "trees": {name: str(tree) for name, tree in trees.items()},
+                              "results": results})
 
 
 def write_results(path: Path, payload: dict[str, Any]) -> None:

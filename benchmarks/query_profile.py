@@ -32,7 +32,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from bench_common import STRECHA, STRECHA_SCENES, alternate_trees, write_results
+from bench_common import STRECHA, STRECHA_SCENES, compare_trees, comparison_parser
 
 RESULTS = Path(__file__).resolve().parent / "results" / "query_profile.json"
 
@@ -164,23 +164,13 @@ def main() -> None:
         scene, recipe, repeats, threads = sys.argv[2:6]
         print(json.dumps(worker(scene, Path(recipe), int(repeats), int(threads))))
         return
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenes", nargs="+", default=["synthetic", *STRECHA_SCENES])
+    parser = comparison_parser(__doc__, ["synthetic", *STRECHA_SCENES], 5, RESULTS)
     parser.add_argument("--recipe", default="default",
                         help="a recipe of each tree's recipes/, or a file used for both")
-    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--baseline", type=Path, help="another source tree, profiled alike")
-    parser.add_argument("--json", type=Path, default=RESULTS)
     args = parser.parse_args()
-    trees, results = alternate_trees(args.scenes, args.baseline,
-                                     lambda tree, scene: run_worker(tree, scene, args))
-    print_table(results)
-    write_results(args.json, {"recipe": args.recipe, "repeats": args.repeats,
-                              "threads": args.threads,
-                              "trees": {name: str(tree) for name, tree in trees.items()},
-                              "results": results})
-
+    compare_trees(args, lambda tree, scene: run_worker(tree, scene, args), print_table,
+                  {"recipe": args.recipe, "threads": args.threads})
 
 if __name__ == "__main__":
     main()

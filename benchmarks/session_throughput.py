@@ -29,7 +29,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from bench_common import REPO, STRECHA_SCENES, alternate_trees, write_results
+from bench_common import REPO, STRECHA_SCENES, compare_trees, comparison_parser
 
 RESULTS = Path(__file__).resolve().parent / "results" / "session_throughput.json"
 PAVILION = REPO.parent / "shared" / "datasets" / "pavilion"
@@ -119,20 +119,11 @@ def main() -> None:
         scene, workers, repeats = sys.argv[2:5]
         print(json.dumps(worker(scene, [int(w) for w in workers.split(",")], int(repeats))))
         return
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenes", nargs="+", default=SCENES)
+    parser = comparison_parser(__doc__, SCENES, 3, RESULTS)
     parser.add_argument("--workers", nargs="+", type=int, default=[1, 2])
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--baseline", type=Path, help="another source tree, run alike")
-    parser.add_argument("--json", type=Path, default=RESULTS)
     args = parser.parse_args()
-    trees, results = alternate_trees(args.scenes, args.baseline,
-                                     lambda tree, scene: run_worker(tree, scene, args))
-    print_table(results)
-    write_results(args.json, {"workers": args.workers, "repeats": args.repeats,
-                              "trees": {name: str(tree) for name, tree in trees.items()},
-                              "results": results})
-
+    compare_trees(args, lambda tree, scene: run_worker(tree, scene, args), print_table,
+                  {"workers": args.workers})
 
 if __name__ == "__main__":
     main()
