@@ -96,7 +96,7 @@ class Matcher(Plugin):
         """Whether ``match``, with ``params`` (validated), reads the descriptors (and the
         hybrid's parts) alone, not the keypoints, scores or image sizes. Only then may the
         core match the query with the union of several map images' features at once
-        (``localization.candidate_matching: union``). The default: False."""
+        (``localization.first_tier.candidate_matching: union``). The default: False."""
         return False
 
     @abstractmethod
