@@ -11,6 +11,7 @@ import pytest
 from rlocs_core.config.settings import LocalizationSettings
 from rlocs_core.errors import InputError
 from rlocs_core.geometry import Pose
+from rlocs_core.io.images import read_image
 from rlocs_core.io.sessions import read_session
 from rlocs_core.localization import Localizer
 from rlocs_core.localization.coarse import CoarseOutcome
@@ -138,3 +139,65 @@ def test_the_learned_part_has_no_first_tier_of_its_own(learned_small_map):
     assert scene_map.learned is not None and scene_map.learned.first_global_descriptors is None
     assert scene_map.learned.manifest.first_global_descriptor is None
     assert not (learned_small_map / "learned" / FIRST_GLOBAL_DESCRIPTORS).exists()
+
+
+def test_strongest_keeps_the_highest_scoring_keypoints_in_their_order():
+    from rlocs_core.features import Features
+    from rlocs_core.geometry import Camera
+    from rlocs_core.localization.query import Query
+
+    scores = np.array([0.2, 0.9, 0.5, 0.9, 0.1], np.float32)
+    features = Features(np.arange(10, dtype=np.float32).reshape(5, 2), scores,
+                        np.eye(5, 8, dtype=np.float32))
+    query = Query("q", features, Camera("SIMPLE_PINHOLE", 8, 8, (4.0, 4.0, 4.0)),
+                  np.array([1, 2, 3, 4, 5]))
+    strongest = query.strongest(3)
+    assert strongest.features.scores.tolist() == pytest.approx([0.9, 0.5, 0.9])
+    assert strongest.features.keypoints[:, 0].tolist() == [2.0, 4.0, 6.0]
+    assert strongest.keypoint_labels.tolist() == [2, 3, 4]
+    assert strongest.features.descriptors.tolist() == features.descriptors[[1, 2, 3]].tolist()
+    assert query.strongest(5) is query and query.strongest(None) is query
+    assert query.strongest(2).keypoint_labels.tolist() == [2, 4]  # a tie: the first
+
+
+STRONGEST = 300
+
+
+@pytest.fixture(scope="module")
+def strongest_only(small_scene, small_map):
+    """Each day query of the small street: (its features, result with the first tier on the
+    strongest keypoints, result when that first tier never stands, result without the first
+    tier), matched per candidate so that the second tier could reuse the first's matches."""
+    scene_map = load_map(small_map)
+    per_candidate = ["localization.first_tier.candidate_matching=per_candidate"]
+    strongest = [*per_candidate, f"localization.first_tier.max_query_keypoints={STRONGEST}"]
+    recipes = [load_recipe(DEFAULT_RECIPE, strongest),
+               load_recipe(DEFAULT_RECIPE,
+                           [*strongest, "localization.first_tier.min_agreeing_candidates=99"]),
+               load_recipe(DEFAULT_RECIPE, [*per_candidate, *WITHOUT_FIRST_TIER])]
+    localizers = [Localizer(scene_map, recipe) for recipe in recipes]
+    feature = localizers[0].components.local_feature
+    rows = []
+    for image in read_session(small_scene / "query_day", require_poses=False).images:
+        features = feature.extract(read_image(image.path))
+        rows.append((features, *(localizer.localize_file(image) for localizer in localizers)))
+    return rows
+
+
+def test_the_first_tier_localizes_with_the_strongest_keypoints(strongest_only):
+    for features, result, _, _ in strongest_only:
+        assert len(features) > STRONGEST  # else the test could not tell
+        assert result.cam_from_world is not None and SECOND_RETRIEVAL not in result.escalation
+        strongest = features.keypoints[np.argsort(-features.scores, kind="stable")[:STRONGEST]]
+        found = {tuple(point) for point in strongest.astype(np.float64).tolist()}
+        assert {tuple(point) for point in result.inliers.pixels.tolist()} <= found
+        assert len(result.inliers.pixels) >= 12
+
+
+def test_a_query_the_strongest_first_tier_leaves_is_matched_with_all_keypoints(strongest_only):
+    for _, _, never, without in strongest_only:
+        assert never.cam_from_world is not None
+        assert np.array_equal(never.cam_from_world.rotation, without.cam_from_world.rotation)
+        assert np.array_equal(never.cam_from_world.translation, without.cam_from_world.translation)
+        assert [c.num_matches for c in never.candidates] == \
+            [c.num_matches for c in without.candidates]

@@ -255,6 +255,10 @@ class FirstTierSettings(StrictModel):
         "per_candidate", description="how the first tier's candidates are matched: "
         "per_candidate, with each candidate image; union: once, with the union of their 3D "
         "points; auto: union where the matcher allows it, resolved when the recipe is loaded")
+    max_query_keypoints: PositiveInt | None = Field(
+        None, description="the first tier matches only the query's strongest keypoints (by "
+        "detector score), at most this many, and its pose is refined with them; a query it "
+        "leaves is matched with all of them. null: all")
 
 
 class LocalizationSettings(StrictModel):

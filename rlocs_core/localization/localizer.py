@@ -216,12 +216,13 @@ class Localizer:
         steps: list[str] = []
         feature = self.escalation.feature_for(pixels, steps, timed)
         query = self._query(name, pixels, intrinsics, feature, timed, image_path)
-        candidates, coarse, descriptor = self._coarse(query, pixels, descriptor, steps, timed)
+        candidates, coarse, descriptor, matched = self._coarse(query, pixels, descriptor, steps,
+                                                               timed)
         result = QueryResult(name, None, coarse.failure, candidates, coarse.reranked,
                              coarse.winning_cluster, seconds=timed.seconds, escalation=steps,
                              intrinsics=intrinsics)
         if coarse.fit is not None:
-            self._finish(result, query, coarse.fit, timed)
+            self._finish(result, matched, coarse.fit, timed)
         if result.cam_from_world is None and self.learned is not None:
             if descriptor is None:  # the first tier's pose stood, but not its refinement
                 descriptor = describe_query(self.components.global_descriptor, query, pixels)
@@ -230,14 +231,16 @@ class Localizer:
 
     def _coarse(self, query: Query, pixels: np.ndarray, descriptor: np.ndarray | None,
                 steps: list[str], timed: Timed
-                ) -> tuple[list[Candidate], CoarseOutcome, np.ndarray | None]:
+                ) -> tuple[list[Candidate], CoarseOutcome, np.ndarray | None, Query]:
         """Modules II-III and the escalation steps before Module IV: the first tier where its
         pose stands; else retrieval with the global descriptor, the candidates' poses and,
         without a pose, more candidates and growing. The global descriptor is returned too
-        (None where the first tier's pose stood, so it was never computed)."""
-        candidates, coarse = self._first_tier(query, pixels, descriptor, steps, timed)
+        (None where the first tier's pose stood, so it was never computed), and the query
+        the pose was found with, which Module IV refines it with (the first tier's has only
+        its strongest keypoints)."""
+        candidates, coarse, matched = self._first_tier(query, pixels, descriptor, steps, timed)
         if coarse is not None:
-            return candidates, coarse, descriptor
+            return candidates, coarse, descriptor, matched
         if descriptor is None:
             descriptor = timed("retrieval", lambda: describe_query(
                 self.components.global_descriptor, query, pixels))
@@ -245,23 +248,25 @@ class Localizer:
         if coarse.fit is None:
             candidates, coarse = self.escalation.escalate(query, descriptor, candidates, coarse,
                                                           steps, timed)
-        return candidates, coarse, descriptor
+        return candidates, coarse, descriptor, query
 
     def _first_tier(self, query: Query, pixels: np.ndarray, descriptor: np.ndarray | None,
                     steps: list[str], timed: Timed
-                    ) -> tuple[list[Candidate], CoarseOutcome | None]:
-        """The first tier's candidates and coarse outcome where its pose stands; else the
-        candidates it matched (none where it did not run) and None. It does not run for a
-        conditioned query, nor where the caller has the global descriptor (the learned step)."""
+                    ) -> tuple[list[Candidate], CoarseOutcome | None, Query]:
+        """The first tier's candidates, coarse outcome and the query it matched where its
+        pose stands; else the candidates whose matches the second tier may reuse, None and
+        the query. It does not run for a conditioned query, nor where the caller has the
+        global descriptor (the learned step)."""
         if self.first_tier is None or descriptor is not None or CONDITIONED in steps:
-            return [], None
-        candidates, coarse = self.first_tier.attempt(
+            return [], None, query
+        candidates, coarse, matched = self.first_tier.attempt(
             query, pixels, self.candidate_matcher, self.components.pose_solver,
             self.components.observation_filters, timed)
         if self.first_tier.stands(coarse, candidates):
-            return candidates, coarse
+            return candidates, coarse, matched
         steps.append(SECOND_RETRIEVAL)
-        return candidates, None
+        # Matches of the strongest keypoints alone are not those of all of them.
+        return (candidates if matched is query else []), None, query
 
     def _candidate_poses(self, query: Query, descriptor: np.ndarray, matched: list[Candidate],
                          timed: Timed) -> tuple[list[Candidate], CoarseOutcome]:

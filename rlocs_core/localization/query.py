@@ -29,6 +29,15 @@ class Query:
         """The query seen through an estimated camera (a fit's); itself where None."""
         return self if camera is None else replace(self, camera=camera)
 
+    def strongest(self, count: int | None) -> Query:
+        """The query with only its ``count`` highest-scoring keypoints (ties: the first), in
+        their order; itself where it has no more (or ``count`` is None)."""
+        if count is None or len(self.features) <= count:
+            return self
+        keep = np.sort(np.argsort(-self.features.scores, kind="stable")[:count])
+        labels = None if self.keypoint_labels is None else self.keypoint_labels[keep]
+        return replace(self, features=self.features.subset(keep), keypoint_labels=labels)
+
     def points2d(self, keypoint_indices: np.ndarray) -> np.ndarray:
         return self.features.keypoints[keypoint_indices].astype(np.float64)
 

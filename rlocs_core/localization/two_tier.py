@@ -39,15 +39,19 @@ class FirstTier:
 
     def attempt(self, query: Query, pixels: np.ndarray, matcher: CandidateMatcher,
                 solver: PoseSolver, filters: list[ObservationFilter],
-                timed: Timed) -> tuple[list[Candidate], CoarseOutcome]:
-        """The first tier's candidates, matched, and their coarse outcome (in retrieval
-        order and stopping early where ``coarse.early_stop`` says so, as the second tier)."""
+                timed: Timed) -> tuple[list[Candidate], CoarseOutcome, Query]:
+        """The first tier's candidates, matched, their coarse outcome (in retrieval order and
+        stopping early where ``coarse.early_stop`` says so, as the second tier) and the query
+        they were matched with: its ``first_tier.max_query_keypoints`` strongest keypoints.
+        Retrieval describes it with all of them."""
         candidates = timed("retrieval", lambda: self.retriever.retrieve(
             describe_query(self.descriptor, query, pixels), self.settings.retrieval_top_k))
         union = self.settings.first_tier.candidate_matching == "union"
-        return verify_in_order(query, candidates, self.settings.coarse, solver, self.map,
-                               lambda batch: matcher.match_all(query, batch, filters, union),
-                               timed)
+        strongest = query.strongest(self.settings.first_tier.max_query_keypoints)
+        candidates, coarse = verify_in_order(
+            strongest, candidates, self.settings.coarse, solver, self.map,
+            lambda batch: matcher.match_all(strongest, batch, filters, union), timed)
+        return candidates, coarse, strongest
 
     def stands(self, coarse: CoarseOutcome, candidates: list[Candidate]) -> bool:
         """``pose_stands`` under this recipe's settings."""
