@@ -68,10 +68,10 @@ localization:
     # as mnn does. A query the first tier leaves is matched per candidate, as the paper does:
     # under night the union's ratio test keeps fewer matches.
     candidate_matching: auto
-    # The first tier matches the query's 2048 strongest keypoints (SIFT finds 3,000-4,096 in
-    # a query): a day query's pose needs far fewer, and matching and PnP cost 40% less. A query
-    # the first tier leaves is matched with all of them (docs/benchmarks.md, "Query profile,
-    # fourth round").
+    # The first tier matches the query's 2048 strongest keypoints (of up to 4,096): a day
+    # query's pose needs no more, and where a query has many more (the synthetic street's
+    # have up to 3,465) matching costs up to 45% less. A query the first tier leaves is
+    # matched with all of them (docs/benchmarks.md, "Query profile, fourth round").
     max_query_keypoints: 2048
   coarse:
     pose: per_candidate
