@@ -10,12 +10,14 @@ import pytest
 
 from rlocs_core.config.settings import LocalizationSettings
 from rlocs_core.errors import InputError
-from rlocs_core.geometry import Pose
+from rlocs_core.features import Features
+from rlocs_core.geometry import Camera, Pose
 from rlocs_core.io.images import read_image
 from rlocs_core.io.sessions import read_session
 from rlocs_core.localization import Localizer
 from rlocs_core.localization.coarse import CoarseOutcome
 from rlocs_core.localization.escalation import CONDITIONED, SECOND_RETRIEVAL
+from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Candidate, Correspondences, PoseFit
 from rlocs_core.localization.two_tier import agreeing_candidates, pose_stands, reuse_matches
 from rlocs_core.maps.storage import FIRST_GLOBAL_DESCRIPTORS, load_map
@@ -142,10 +144,6 @@ def test_the_learned_part_has_no_first_tier_of_its_own(learned_small_map):
 
 
 def test_strongest_keeps_the_highest_scoring_keypoints_in_their_order():
-    from rlocs_core.features import Features
-    from rlocs_core.geometry import Camera
-    from rlocs_core.localization.query import Query
-
     scores = np.array([0.2, 0.9, 0.5, 0.9, 0.1], np.float32)
     features = Features(np.arange(10, dtype=np.float32).reshape(5, 2), scores,
                         np.eye(5, 8, dtype=np.float32))
