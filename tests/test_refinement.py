@@ -26,7 +26,7 @@ from rlocs_core.localization.records import (
 )
 from rlocs_core.localization.refinement import Refiner
 from rlocs_core.localization.session import QUERY_RECORDS, localize_session
-from rlocs_core.localization.uncertainty import pose_uncertainty
+from rlocs_core.localization.uncertainty import MonteCarloSpread, pose_uncertainty
 from rlocs_core.maps.scene_map import MapImage, SceneMap
 from rlocs_core.maps.storage import load_map
 from rlocs_core.point_attributes import (
@@ -318,6 +318,72 @@ def test_a_certain_coarse_pose_is_kept_without_iterating(bounds, iterates):
     assert bool(outcome.iterations) == iterates
     if not iterates:
         assert outcome.fit is start and outcome.uncertainty == outcome.start_uncertainty
+
+
+def test_screened_monte_carlo_solves_a_share_first_and_then_exactly_the_rest():
+    """The first stage solves samples 0-3 of each subset size; finishing it gives the
+    one-shot spread to the bit, as the subsets are all drawn up front."""
+    query, scene_map, truth = constructed()
+    fit = solve(solver(), query, truth, scene_map)
+    settings = RefinementSettings(enabled=True)
+    counting = CountingSolver()
+    spread = MonteCarloSpread(fit, query, counting, scene_map, settings,
+                              np.random.default_rng(0))
+    screened = spread.solve(0.5)
+    assert counting.calls == [12] and screened.num_subposes == 12
+    full = spread.solve()
+    assert counting.calls == [12, 12]
+    assert full == pose_uncertainty(fit, query, solver(), scene_map, settings,
+                                    np.random.default_rng(0))
+    assert spread.solve() == full and counting.calls == [12, 12]  # nothing left to solve
+    assert screened != full
+
+
+class CountingSolver(PoseSolver):
+    """pycolmap's solver, recording how many sub-poses each ``refine_many`` is given."""
+
+    name = "counting"
+
+    def __init__(self):
+        super().__init__()
+        self.inner = solver()
+        self.calls: list[int] = []
+
+    def solve(self, points2d, points3d, camera):
+        return self.inner.solve(points2d, points3d, camera)
+
+    def refine_many(self, points2d, points3d, camera, initial, subsets):
+        self.calls.append(len(subsets))
+        return self.inner.refine_many(points2d, points3d, camera, initial, subsets)
+
+
+@pytest.mark.parametrize("margin, settled", [(1.0, True), (1e-9, False)],
+                         ids=["screen-settles", "screen-does-not"])
+def test_a_screen_keeps_a_certain_pose_on_a_share_of_the_sub_poses(margin, settled):
+    """Where the screened spread is within the margin the pose is kept on 12 sub-poses;
+    elsewhere all 24 are solved and the decision is the unscreened one."""
+    query, scene_map, truth = constructed()
+    start = solve(solver(), query, truth, scene_map)
+    bounds = {"position_m": 1.0, "rotation_deg": 10.0}
+    plain = Refiner(scene_map, RefinementSettings(enabled=True, certain=bounds), [], solver(),
+                    12).refine(query, start)
+    screened_settings = RefinementSettings(
+        enabled=True, certain={**bounds, "screen_share": 0.5, "screen_margin": margin})
+    counting = CountingSolver()
+    outcome = Refiner(scene_map, screened_settings, [], counting, 12).refine(query, start)
+    assert outcome.fit is start and not outcome.iterations
+    if settled:
+        assert counting.calls == [12] and outcome.start_uncertainty.num_subposes == 12
+    else:
+        assert counting.calls == [12, 12]
+        assert outcome.start_uncertainty == plain.start_uncertainty
+
+
+@pytest.mark.parametrize("share", [0.0, 1.0, -0.5])
+def test_a_screen_share_must_lie_strictly_between_0_and_1(share):
+    with pytest.raises(ValueError, match="screen_share"):
+        RefinementSettings(enabled=True, certain={"position_m": 0.005, "rotation_deg": 0.05,
+                                                  "screen_share": share})
 
 
 def test_filters_select_points_and_matches_inside_the_loop():

@@ -137,6 +137,14 @@ class CertainSettings(StrictModel):
 
     position_m: PositiveFloat
     rotation_deg: PositiveFloat
+    screen_share: float | None = Field(
+        None, gt=0.0, lt=1.0, description="solve this share of the coarse pose's sub-poses "
+        "first, and keep the pose as certain on them alone where their spread is within "
+        "screen_margin of both bounds; the rest are solved only where that does not settle "
+        "it (null: always all of them)")
+    screen_margin: float = Field(
+        0.5, gt=0.0, le=1.0, description="the share of both bounds that the screened "
+        "spread must be within")
 
 
 class RefinementSettings(StrictModel):

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rlocs_core.config.settings import RefinementSettings
+from rlocs_core.config.settings import CertainSettings, RefinementSettings
 from rlocs_core.execution.substeps import substep
 from rlocs_core.features import Features
 from rlocs_core.geometry import Pose
@@ -23,7 +23,7 @@ from rlocs_core.localization.filtering import filter_matches, in_view, select_po
 from rlocs_core.localization.knn import guided_match, knn_match
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Correspondences, Iteration, PoseFit, Uncertainty
-from rlocs_core.localization.uncertainty import pose_uncertainty
+from rlocs_core.localization.uncertainty import MonteCarloSpread
 from rlocs_core.maps.scene_map import SceneMap
 
 
@@ -54,9 +54,9 @@ class Refiner:
 
     def refine(self, query: Query, start: PoseFit) -> RefinementOutcome:
         with substep("start"):
-            start_uncertainty = self.uncertainty(query, start)
+            start_uncertainty, certain = self._start(query, start)
         best, best_uncertainty, iterations = start, start_uncertainty, []
-        if self._certain(start_uncertainty):
+        if certain:
             return RefinementOutcome(start, start_uncertainty, start_uncertainty, iterations)
         for index in range(1, self.settings.max_iterations + 1):
             clock = time.perf_counter()
@@ -75,22 +75,33 @@ class Refiner:
             best, best_uncertainty = fit, uncertainty
         return RefinementOutcome(best, start_uncertainty, best_uncertainty, iterations)
 
-    def _certain(self, uncertainty: Uncertainty) -> bool:
-        """Whether the spread is within ``certain``: an iteration moves such a pose by a few
-        millimetres either way (docs/benchmarks.md, "Query profile"), at the cost of a KNN,
-        a PnP and a Monte-Carlo run."""
+    def _start(self, query: Query, start: PoseFit) -> tuple[Uncertainty, bool]:
+        """The coarse pose's spread, and whether it is within ``certain``: an iteration
+        moves such a pose by a few millimetres either way (docs/benchmarks.md, "Query
+        profile"), at the cost of a KNN, a PnP and a Monte-Carlo run. With
+        ``screen_share``, a share of the sub-poses may settle that alone."""
         bounds = self.settings.certain
-        return bounds is not None and (uncertainty.position_m <= bounds.position_m
-                                       and uncertainty.rotation_deg <= bounds.rotation_deg)
+        spread = self._spread(query, start)
+        if bounds is not None and bounds.screen_share is not None:
+            with substep("monte-carlo-screen"):
+                screened = spread.solve(bounds.screen_share)
+            if _within(screened, bounds, bounds.screen_margin):
+                return screened, True
+        with substep("monte-carlo"):
+            uncertainty = spread.solve()
+        return uncertainty, bounds is not None and _within(uncertainty, bounds, 1.0)
 
-    def uncertainty(self, query: Query, fit: PoseFit) -> Uncertainty:
-        """The Monte-Carlo spread of sub-poses around ``fit``'s pose."""
+    def _spread(self, query: Query, fit: PoseFit) -> MonteCarloSpread:
         # The same seed for every pose: the spreads compared differ by the poses and their
         # matches, not by which random subsets happened to be drawn.
         rng = np.random.default_rng(self.settings.seed)
+        return MonteCarloSpread(fit, query.with_camera(fit.camera), self.solver, self.map,
+                                self.settings, rng)
+
+    def uncertainty(self, query: Query, fit: PoseFit) -> Uncertainty:
+        """The Monte-Carlo spread of all the sub-poses around ``fit``'s pose."""
         with substep("monte-carlo"):
-            return pose_uncertainty(fit, query.with_camera(fit.camera), self.solver, self.map,
-                                    self.settings, rng)
+            return self._spread(query, fit).solve()
 
     def guided_fit(self, query: Query, pose: Pose, index: int) -> PoseFit | None:
         """One pass of Module IV from ``pose`` (pass ``index`` of the filters): the
@@ -146,3 +157,9 @@ class Refiner:
         projections = query.camera.project(pose.transform(self.map.points3d[point_of]))
         return guided_match(features.keypoints, features.descriptors, projections,
                             descriptors, point_of, radius, self.settings.ratio_threshold)
+
+
+def _within(uncertainty: Uncertainty, bounds: CertainSettings, share: float) -> bool:
+    """Whether both spreads are within ``share`` of their bounds."""
+    return (uncertainty.position_m <= share * bounds.position_m
+            and uncertainty.rotation_deg <= share * bounds.rotation_deg)
