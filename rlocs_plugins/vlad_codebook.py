@@ -9,6 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from rlocs_core.errors import InputError
 from rlocs_core.execution.substeps import substep
+from rlocs_core.features import nearest_l2_index
 from rlocs_plugins.image_ops import l2_normalise
 
 
@@ -109,9 +110,10 @@ class VladCodebook:
         vlad = np.zeros_like(self.centroids)
         if len(descriptors):
             with substep("assign"):
-                similarity = descriptors @ self.centroids.T
-                distances = (self.centroids**2).sum(1)[None] - 2.0 * similarity
-                assignment = distances.argmin(axis=1)
+                # On torch, as the matching: numpy's OpenBLAS would leave its threads
+                # spinning for about 0.1 s after the product, taking a core from the steps
+                # that follow (docs/benchmarks.md, "Query profile, fifth round").
+                assignment = nearest_l2_index(descriptors, self.centroids)
             with substep("aggregate"):
                 vlad = self.residual_sums(descriptors, assignment)
         vlad = l2_normalise(vlad)  # intra-normalisation against bursty clusters
