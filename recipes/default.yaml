@@ -85,9 +85,8 @@ localization:
     # A coarse pose whose Monte-Carlo spread is already this small is kept: an iteration
     # would move it by a millimetre or two either way, at the cost of a KNN, a PnP and
     # another Monte-Carlo run (docs/benchmarks.md, "Query profile"). Half the sub-poses are
-    # solved first; where their spread is within half of both bounds, that settles it. The
-    # half's spread was never below 0.57 times the whole's, so no pose is kept that all 24
-    # would iterate (docs/benchmarks.md, "Query profile, fifth round").
+    # solved first; where their spread is within half of both bounds, that settles it. No
+    # measured pose so kept would have been iterated on all 24 (docs/architecture.md).
     certain: {position_m: 0.005, rotation_deg: 0.05, screen_share: 0.5, screen_margin: 0.5}
   escalation:
     conditioning:
