@@ -26,7 +26,7 @@ from rlocs_core.localization.records import (
 )
 from rlocs_core.localization.refinement import Refiner
 from rlocs_core.localization.session import QUERY_RECORDS, localize_session
-from rlocs_core.localization.uncertainty import MonteCarloSpread, pose_uncertainty
+from rlocs_core.localization.uncertainty import MonteCarloSpread
 from rlocs_core.maps.scene_map import MapImage, SceneMap
 from rlocs_core.maps.storage import load_map
 from rlocs_core.point_attributes import (
@@ -333,8 +333,8 @@ def test_screened_monte_carlo_solves_a_share_first_and_then_exactly_the_rest():
     assert counting.calls == [12] and screened.num_subposes == 12
     full = spread.solve()
     assert counting.calls == [12, 12]
-    assert full == pose_uncertainty(fit, query, solver(), scene_map, settings,
-                                    np.random.default_rng(0))
+    assert full == MonteCarloSpread(fit, query, solver(), scene_map, settings,
+                                    np.random.default_rng(0)).solve()
     assert spread.solve() == full and counting.calls == [12, 12]  # nothing left to solve
     assert screened != full
 
@@ -429,12 +429,12 @@ def test_monte_carlo_uncertainty_is_reproducible_and_grows_with_pixel_noise():
     for noise in (0.5, 3.0):
         query, scene_map, truth = constructed(noise_px=noise)
         fit = solve(solver(), query, truth, scene_map)
-        first = pose_uncertainty(fit, query, solver(), scene_map, settings,
-                                 np.random.default_rng(0))
-        again = pose_uncertainty(fit, query, solver(), scene_map, settings,
-                                 np.random.default_rng(0))
-        other = pose_uncertainty(fit, query, solver(), scene_map, settings,
-                                 np.random.default_rng(1))
+        first = MonteCarloSpread(fit, query, solver(), scene_map, settings,
+                                 np.random.default_rng(0)).solve()
+        again = MonteCarloSpread(fit, query, solver(), scene_map, settings,
+                                 np.random.default_rng(0)).solve()
+        other = MonteCarloSpread(fit, query, solver(), scene_map, settings,
+                                 np.random.default_rng(1)).solve()
         assert first == again
         assert other != first  # the subsets do come from the generator
         assert first.num_subposes == len(settings.subset_fractions) \
@@ -475,8 +475,8 @@ def test_uncertainty_is_the_median_deviation_of_the_sub_poses():
     settings = RefinementSettings(enabled=True, subset_fractions=[0.5], samples_per_fraction=6,
                                   position_scale_m=0.1, rotation_scale_deg=2.0)
     stub = OffsetSolver([0.01, 0.03, 5.0, 0.02, 0.04], [0.1, 0.4, 90.0, 0.2, 0.3])
-    uncertainty = pose_uncertainty(fit, query, stub, scene_map, settings,
-                                   np.random.default_rng(0))
+    uncertainty = MonteCarloSpread(fit, query, stub, scene_map, settings,
+                                   np.random.default_rng(0)).solve()
     assert stub.sizes == [50] * 6  # the sixth call found no pose and is left out
     assert uncertainty.num_subposes == 5
     assert uncertainty.position_m == pytest.approx(0.03)
@@ -492,8 +492,8 @@ def test_uncertainty_subsets_are_drawn_from_the_inliers():
     fit = PoseFit(TRUTH, truth, mask)
     stub = OffsetSolver([0.01] * 50, [0.1] * 50)
     settings = RefinementSettings(enabled=True, subset_fractions=[0.5, 0.7])
-    uncertainty = pose_uncertainty(fit, query, stub, scene_map, settings,
-                                   np.random.default_rng(0))
+    uncertainty = MonteCarloSpread(fit, query, stub, scene_map, settings,
+                                   np.random.default_rng(0)).solve()
     assert stub.sizes == [7] * settings.samples_per_fraction  # 0.7 · 10; 0.5 · 10 < 6
     assert uncertainty.num_subposes == settings.samples_per_fraction
 
@@ -502,8 +502,8 @@ def test_uncertainty_of_too_few_inliers_is_infinite():
     query, scene_map, truth = constructed()
     fit = solve(solver(), query, truth.subset(np.arange(10)), scene_map)
     settings = RefinementSettings(enabled=True, subset_fractions=[0.3, 0.5])  # 3 and 5 < 6
-    uncertainty = pose_uncertainty(fit, query, solver(), scene_map, settings,
-                                   np.random.default_rng(0))
+    uncertainty = MonteCarloSpread(fit, query, solver(), scene_map, settings,
+                                   np.random.default_rng(0)).solve()
     assert uncertainty.num_subposes == 0 and uncertainty.score == float("inf")
 
 
@@ -511,6 +511,6 @@ def test_the_refiner_draws_the_same_subsets_for_every_pose():
     query, scene_map, truth = constructed()
     fit = solve(solver(), query, truth, scene_map)
     refiner = Refiner(scene_map, RefinementSettings(enabled=True, seed=3), [], solver(), 12)
-    expected = pose_uncertainty(fit, query, solver(), scene_map, refiner.settings,
-                                np.random.default_rng(3))
+    expected = MonteCarloSpread(fit, query, solver(), scene_map, refiner.settings,
+                                np.random.default_rng(3)).solve()
     assert refiner.uncertainty(query, fit) == expected == refiner.uncertainty(query, fit)

@@ -17,7 +17,7 @@ from rlocs_core.io.images import read_image
 from rlocs_core.io.sessions import read_session
 from rlocs_core.localization import Localizer
 from rlocs_core.localization.records import PoseFit
-from rlocs_core.localization.uncertainty import pose_uncertainty
+from rlocs_core.localization.uncertainty import MonteCarloSpread
 from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.components import Components
 from rlocs_core.registry.recipes import load_recipe
@@ -74,8 +74,8 @@ def test_non_finite_sub_poses_are_left_out_of_the_uncertainty():
     fit = PoseFit(TRUTH, truth, np.ones(100, bool))
     settings = load_recipe(DEFAULT_RECIPE).localization.refinement
     with pytest.warns(UserWarning, match="nan_refine"):
-        uncertainty = pose_uncertainty(fit, query, NanRefineSolver(), scene_map, settings,
-                                       np.random.default_rng(0))
+        uncertainty = MonteCarloSpread(fit, query, NanRefineSolver(), scene_map, settings,
+                                       np.random.default_rng(0)).solve()
     assert uncertainty.num_subposes == 0 and uncertainty.score == np.inf
 
 

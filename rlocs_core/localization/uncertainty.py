@@ -76,8 +76,3 @@ class MonteCarloSpread:
                  + rotation / self.settings.rotation_scale_deg)
         return Uncertainty(position, rotation, score, len(self._positions))
 
-
-def pose_uncertainty(fit: PoseFit, query: Query, solver: PoseSolver, scene_map: SceneMap,
-                     settings: RefinementSettings, rng: np.random.Generator) -> Uncertainty:
-    """Median position and rotation deviation of all the sub-poses from ``fit``'s pose."""
-    return MonteCarloSpread(fit, query, solver, scene_map, settings, rng).solve()
