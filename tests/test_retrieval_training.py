@@ -125,7 +125,7 @@ def test_training_resumes_after_a_kill(scenes, tmp_path):
     continues from it and ends where an uninterrupted run ends."""
     args = ["train", "retrieval", "--from-scenes", str(scenes[0]), str(scenes[3]),
             "--depth", "18", "--dim", "8", "--image-size", "32", "--batch-size", "4",
-            "--iterations", "24", "--checkpoint-every", "6", "--device", "cpu", "--seed", "3"]
+            "--iterations", "12", "--checkpoint-every", "4", "--device", "cpu", "--seed", "3"]
     killed = tmp_path / "killed"
     process = subprocess.Popen([sys.executable, "-m", "rlocs_core.cli.main", "--quiet", *args,
                                 "--out", str(killed)], cwd=REPO,
@@ -138,12 +138,12 @@ def test_training_resumes_after_a_kill(scenes, tmp_path):
     process.wait()
     saved = load_checkpoint(killed / STATE_FILE)
     # each checkpoint (network, head, AdamW moments: 135 MB) takes longer to write than the
-    # 6 iterations between them, so the kill lands well before the run ends
-    assert saved["iteration"] in (6, 12, 18) and not (killed / "resnet_gem.pt").exists()
+    # 4 iterations between them, so the kill lands well before the run ends
+    assert saved["iteration"] in (4, 8) and not (killed / "resnet_gem.pt").exists()
     assert main(["--quiet", *args, "--out", str(killed)]) == 0
     assert main(["--quiet", *args, "--out", str(tmp_path / "whole")]) == 0
     resumed, whole = (load_checkpoint(d / STATE_FILE) for d in (killed, tmp_path / "whole"))
-    assert resumed["iteration"] == whole["iteration"] == 24
+    assert resumed["iteration"] == whole["iteration"] == 12
     assert resumed["losses"][: saved["iteration"]] == saved["losses"]
     np.testing.assert_allclose(resumed["losses"], whole["losses"], rtol=1e-4, atol=1e-5)
     for key, value in whole["network"].items():

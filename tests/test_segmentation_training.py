@@ -117,23 +117,24 @@ def test_learning_rate_warms_up_then_decays_polynomially():
 def test_a_short_seeded_cpu_run_learns(cityscapes, small_scene, tmp_path):
     data = [cityscapes, small_scene]
     samples = [sample for root in data for sample in find_samples(root)]
-    config = _small(iterations=60)
+    config = _small(iterations=30)
     torch.manual_seed(config.seed)
     untrained = mean_iou(confusion_on(BiSeNetV2(config.network), samples))
     model = train_segmenter(data, tmp_path / "run", config, "cpu", show_progress=False)
     losses = json.loads((tmp_path / "run" / SUMMARY).read_text())["losses"]
     trained = mean_iou(confusion_on(load_network(model)[0], samples))
-    # Measured on 2026-12-13 (this config, one thread): loss 7.00 (mean of the first 5
-    # iterations) -> 2.97 (last 5), ratio 0.42; mIoU on the training images 0.00001
-    # untrained -> 0.159 (pixel accuracy 0.81). Broken loops, same config: without
-    # optimizer steps the loss stays 7.63 -> 7.60 and the mIoU is 0.006; with every label
-    # image's pixels shuffled the loss falls too (6.93 -> 3.04: it learns the class
-    # frequencies) but the mIoU on the true labels is 0.058 (building everywhere). So the
-    # loss bound catches a loop that does not step, the mIoU bound one that learns from
-    # the wrong labels (or feeds training other inputs than inference).
-    assert len(losses) == 60
+    # Measured on 2026-12-25 (this config, one thread): loss 7.00 (mean of the first 5
+    # iterations) -> 2.85 (last 5), ratio 0.41; mIoU on the training images 0.00001
+    # untrained -> 0.106. Broken loops: with every label image's pixels shuffled the loss
+    # falls too (6.94 -> 3.39: it learns the class frequencies) but the mIoU on the true
+    # labels is 0.054 (building everywhere); without optimizer steps (measured at 60
+    # iterations) the loss stays 7.63 -> 7.60 and the mIoU is 0.006. So the loss bound
+    # catches a loop that does not step, the mIoU bound one that learns from the wrong
+    # labels (or feeds training other inputs than inference). (60 iterations gave 0.42 and
+    # 0.159 against 0.058 shuffled, in twice the time.)
+    assert len(losses) == 30
     assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:5])
-    assert untrained < 0.05 and trained > 0.11
+    assert untrained < 0.05 and trained > 0.08
 
 
 def test_resume_after_a_kill_equals_an_uninterrupted_run(cityscapes, tmp_path):

@@ -1,4 +1,5 @@
-"""The Ray backend of ``Executor``: ``workers`` actors, each building a task's plugins once.
+"""The Ray backend of ``Executor``: ``workers`` actors, each building a task's plugins once,
+kept for the next task.
 
 Ray is an optional extra (``pip install 'rlocs[ray]'``) and is imported only here, when a
 recipe sets ``execution.backend: ray``. Every worker reads the same paths as this process
@@ -50,11 +51,20 @@ def connect(address: str | None, workers: int) -> ModuleType:
 
 
 class _TaskWorker:
-    """A Ray actor holding one task: its plugins are built when it arrives, once."""
+    """A Ray actor running the items of one task at a time; its plugins are built when the
+    task arrives, once. The actor outlives the task, so a map build's steps and the queries
+    after it pay a worker's start-up (importing torch, OpenCV, pycolmap) once, not per step."""
 
-    def __init__(self, task: Task) -> None:
+    def __init__(self) -> None:
+        self.task: Task | None = None
+
+    def take(self, task: Task) -> None:
         self.task = task
         task.prepare()
+
+    def release(self) -> None:
+        """Drop the task and what it built (a localizer holds its map)."""
+        self.task = None
 
     def run(self, indexed: tuple[int, Any]) -> tuple[int, Any]:
         # Ray hands numpy arrays over read-only, straight from its shared object store; a
@@ -64,20 +74,45 @@ class _TaskWorker:
         return index, self.task.run(copy.deepcopy(item))
 
 
+# The actors of this process's Ray connection (by job id: one made before a ray.shutdown is
+# gone), reused from one ``ray_map`` to the next.
+_ACTORS: dict[str, list[Any]] = {}
+
+
+def _actors(ray: ModuleType, count: int) -> list[Any]:
+    """``count`` idle actors of one CPU each, started where fewer are held."""
+    job = ray.get_runtime_context().get_job_id()
+    held = _ACTORS.setdefault(job, [])
+    for stale in [key for key in _ACTORS if key != job]:
+        del _ACTORS[stale]
+    actor_class = ray.remote(num_cpus=1)(_TaskWorker)
+    held += [actor_class.remote() for _ in range(count - len(held))]
+    return held[:count]
+
+
 def ray_map(task: Task[Item, Result], items: list[Item], workers: int,
             address: str | None) -> Iterator[tuple[int, Result]]:
-    """(index, result) of every item as it finishes, on ``workers`` actors of one CPU each."""
+    """(index, result) of every item as it finishes, on ``workers`` actors of one CPU each.
+    Stopped early (an error, Ctrl-C), the actors are killed: one may still be running an
+    item."""
     ray = connect(address, workers)
-    actor_class = ray.remote(num_cpus=1)(_TaskWorker)
+    actors = _actors(ray, min(workers, len(items)))
     shipped = ray.put(task)  # pickled once, not once per actor
-    actors = [actor_class.remote(shipped) for _ in range(min(workers, len(items)))]
-    pool = ray.util.ActorPool(actors)
+    finished = False
     try:
+        ray.get([actor.take.remote(shipped) for actor in actors])
+        pool = ray.util.ActorPool(actors)
         yield from _raised_as_themselves(ray, pool.map_unordered(
             lambda actor, indexed: actor.run.remote(indexed), list(enumerate(items))))
+        finished = True
     finally:
-        for actor in actors:
-            ray.kill(actor)
+        if finished:
+            for actor in actors:
+                actor.release.remote()
+        else:
+            _ACTORS.clear()
+            for actor in actors:
+                ray.kill(actor)
 
 
 def _raised_as_themselves(ray: ModuleType, results: Iterator[Any]) -> Iterator[Any]:
