@@ -11,14 +11,17 @@ The samples are the poses a recipe returns on conditions of several kinds:
   pose is wrong: each Strecha scene's clean and ``night-3`` queries against the pavilion's
   map, the pavilion's midday and night queries against fountain-P11's. (Not one Strecha
   scene against another: they were taken around one courtyard, fountain-P11's frames show
-  entry-P10's facade, so a pose in another scene's map can be right in its frame.)
+  entry-P10's facade, so a pose in another scene's map can be right in its frame.) The
+  lens sites' day queries: the street's against the downscaled pavilion's map, the
+  downscaled pavilion's against ``wide-120``'s.
 
 A pose is right when within ``RIGHT_WITHIN`` (0.25 m, 2°) of the ground truth (never,
 against another place). Right poses vastly outnumber wrong ones under the recipe's own
 acceptance rules, so the queries are also localized with those rules relaxed (``RELAXED``: 6
 inliers, candidates verified from 5, grown poses accepted with a 1 m / 10° spread): that
-returns the weak and wrong poses the model must learn to doubt. And once without the
-learned step (``NO_WEIGHTS``), as the recipe runs where its weights are not installed.
+returns the weak and wrong poses the model must learn to doubt (without the learned step,
+``NO_WEIGHTS``). The recipe where its weights are not installed returns the poses of those
+that took no learned step, the last one; they are not localized twice.
 The inputs are named ``rlocs_core.localization.confidence.FEATURE_FUNCTIONS``
 (``--features``); the model is a logistic regression (scikit-learn) on standardised inputs,
 written back as plain weights.
@@ -29,10 +32,11 @@ and the expected calibration error, overall and per scene. The recipe's own pose
 so, give the precision-recall curve; ``min_confidence`` is the lowest bar at which the poses
 kept are right within (0.5 m, 5°) at least ``--precision`` of the time. Then the model
 fitted on every sample is written. The samples are written first, to ``--samples``, and
-``--from-samples`` fits from such files without localizing again.
+``--from-samples`` fits from such files without localizing again. The sites, maps and runs
+are kept in ``--workdir``: a collection cut short resumes where it stopped.
 
     .venv/bin/python benchmarks/calibrate_confidence.py [--recipe default]
-        [--sites night lenses] [--quick]
+        [--sites night lenses] [--quick] [--workdir out/confidence]
         [--model rlocs_core/localization/confidence_model.json]
         [--json benchmarks/results/confidence.json]
         [--samples benchmarks/results/confidence_samples.json] [--from-samples FILE ...]
@@ -45,7 +49,6 @@ import datetime
 import itertools
 import json
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -58,23 +61,31 @@ from sklearn.preprocessing import StandardScaler
 
 from rlocs_core.evaluation.recall import QueryError, evaluate
 from rlocs_core.execution.outputs import write_json
-from rlocs_core.io.sessions import read_trajectories
+from rlocs_core.io.sessions import read_session, read_trajectories
 from rlocs_core.localization.confidence import (
     RIGHT_WITHIN,
     SHIPPED_MODEL,
     confidence_features,
     pose_evidence,
 )
-from rlocs_core.localization.session import QUERY_RECORDS, localize_session
+from rlocs_core.localization.session import QUERY_RECORDS, TRAJECTORIES, localize_session
 
 # Every pose is returned, whatever the recipe's bar: the bar is what this script chooses.
 ALL_POSES = ["localization.min_confidence=null"]
 RELAXED = ["localization.min_inliers=6", "localization.coarse.min_candidate_inliers=5",
            "localization.escalation.grow.max_position_m=1.0",
            "localization.escalation.grow.max_rotation_deg=10.0"]
-# The recipe as it runs where the learned step's weights are not installed.
+# The relaxed variant runs without the learned step: the weak and wrong poses it is for are
+# SIFT's, and ALIKED on every query it fails would double the collection's time. The recipe
+# where the weights are not installed returns the recipe's poses that took no learned step
+# (the step is the last; ``no_weights``).
 NO_WEIGHTS = ["localization.escalation.learned.enabled=false"]
 LOOK_ALIKE_SETS = ["clean", "night-3", "midday", "night"]
+# The lens sites' look-alikes: the street's through the downscaled pavilion's map and the
+# downscaled pavilion's through the street's; their day queries only (each query of another
+# place takes every escalation step, the costliest path).
+LENS_LOOK_ALIKE_MAPS = {"street": "pavilion-half", "pavilion": "wide-120"}
+LENS_LOOK_ALIKE_SETS = ["day", "midday"]
 GOOD_WITHIN = (0.5, 5.0)  # the precision the bar is chosen for
 # Inputs that do not depend on the scene's size: lengths over the inliers' depth.
 TRANSFERABLE = ("log_inliers", "inlier_ratio", "log_relative_position_spread",
@@ -116,33 +127,35 @@ def within(error: QueryError | None, threshold: tuple[float, float]) -> bool:
 
 def localize(recipe, map_dir: Path, query_set: QuerySet, out: Path,
              look_alike: bool) -> tuple[list[dict[str, Any]], dict[str, QueryError] | None]:
-    run = localize_session(recipe, map_dir, query_set.query_dir, out, show_progress=False)
+    """The query records of ``query_set`` localized into ``out`` (read back where a complete
+    run is there; an interrupted one resumes from its journal), and their errors."""
+    if not (out / QUERY_RECORDS).is_file():
+        localize_session(recipe, map_dir, query_set.query_dir, out, show_progress=False)
     records = json.loads((out / QUERY_RECORDS).read_text())
     if look_alike:
         return records, None
-    names = {image.key: image.name for image in run.session.images}
-    evaluation = evaluate(run.estimates, read_trajectories(query_set.ground_truth), names,
-                          THRESHOLDS)
+    session = read_session(query_set.query_dir, require_poses=False)
+    names = {image.key: image.name for image in session.images}
+    evaluation = evaluate(read_trajectories(out / TRAJECTORIES), read_trajectories(
+        query_set.ground_truth), names, THRESHOLDS)
     return records, {q.name: q for q in evaluation.per_query}
 
 
 def collect(recipe_name: str, site_list: list[Site], workdir: Path
             ) -> tuple[list[dict[str, Any]], dict[str, int]]:
     """Every returned pose of the recipe and of its relaxed variant, own sets and
-    look-alikes; and the number of queries of each site's own sets (recall's base)."""
+    look-alikes; and the number of queries of each site's own sets (recall's base). Maps and
+    runs already complete in ``workdir`` are reused, so an interrupted collection resumes."""
     variants = {"recipe": load_recipes([recipe_name], ALL_POSES)[0],
-                "no_weights": load_recipes([recipe_name], ALL_POSES + NO_WEIGHTS)[0],
-                "relaxed": load_recipes([recipe_name], ALL_POSES + RELAXED)[0]}
-    maps = {site.name: build_scene_map(variants["recipe"], site.mapping,
-                                       workdir / "maps" / site.name) for site in site_list}
+                "relaxed": load_recipes([recipe_name], ALL_POSES + RELAXED + NO_WEIGHTS)[0]}
+    maps = {site.name: _map_once(variants["recipe"], site, workdir / "maps" / site.name)
+            for site in site_list}
     samples, queries = [], {}
     for site in site_list:
         queries[site.name] = sum(len(read_trajectories(q.ground_truth))
                                  for q in site.query_sets)
         jobs = [(site.name, query_set, False) for query_set in site.query_sets]
-        jobs += [(other, query_set, True) for other in [_other_place(site, site_list)]
-                 if other is not None for query_set in site.query_sets
-                 if _condition(query_set) in LOOK_ALIKE_SETS]
+        jobs += [(other, query_set, True) for other, query_set in _look_alikes(site, site_list)]
         for map_name, query_set, look_alike in jobs:
             for variant, recipe in variants.items():
                 out = workdir / "runs" / variant / map_name / query_set.label
@@ -152,16 +165,32 @@ def collect(recipe_name: str, site_list: list[Site], workdir: Path
     return samples, queries
 
 
-def _other_place(site: Site, site_list: list[Site]) -> str | None:
-    """The map a site's look-alike queries are localized against: the pavilion's for a
-    Strecha scene, the first Strecha scene's for the pavilion (None where it is absent).
-    The other sites have no look-alikes of their own."""
-    strecha = [s.name for s in site_list if s.name in STRECHA_SCENES]
+def _map_once(recipe, site: Site, out: Path) -> Path:
+    """``site``'s map in ``out``, built unless a complete one is there (maps are written
+    whole, ``atomic_directory``)."""
+    return out if out.is_dir() else build_scene_map(recipe, site.mapping, out)
+
+
+def _look_alikes(site: Site, site_list: list[Site]) -> list[tuple[str, QuerySet]]:
+    """The (map of another place, query set) pairs of ``site``'s look-alike queries: a
+    Strecha scene's against the pavilion's map, the pavilion's against the first Strecha
+    scene's; the lens sites' day queries across the street and the downscaled pavilion."""
+    names = [s.name for s in site_list]
+    strecha = [name for name in names if name in STRECHA_SCENES]
     if site.name == "pavilion":
-        return strecha[0] if strecha else None
-    if site.name in STRECHA_SCENES:
-        return "pavilion" if any(s.name == "pavilion" for s in site_list) else None
-    return None
+        other = strecha[0] if strecha else None
+    elif site.name in STRECHA_SCENES:
+        other = "pavilion"
+    elif site.name.startswith("pavilion-"):
+        other = LENS_LOOK_ALIKE_MAPS["pavilion"]
+    else:
+        other = LENS_LOOK_ALIKE_MAPS["street"]
+    lens = not (site.name == "pavilion" or site.name in STRECHA_SCENES)
+    conditions = LENS_LOOK_ALIKE_SETS if lens else LOOK_ALIKE_SETS
+    if other not in names:
+        return []
+    return [(other, query_set) for query_set in site.query_sets
+            if _condition(query_set) in conditions]
 
 
 def _condition(query_set: QuerySet) -> str:
@@ -258,10 +287,10 @@ def choose_bar(curve: list[dict[str, float]], precision: float) -> float:
 
 
 def recipe_poses(samples: list[dict[str, Any]]) -> np.ndarray:
-    """Which samples the recipe itself returned, with the learned step's weights or
-    without (not its relaxed variant), look-alikes included: a deployment meets queries of
-    other places too, and every pose it returns for one is wrong."""
-    return np.array([s["variant"] in ("recipe", "no_weights") for s in samples])
+    """Which samples the recipe itself returned (not its relaxed variant), look-alikes
+    included: a deployment meets queries of other places too, and every pose it returns for
+    one is wrong. Without the weights it returns those of them that took no learned step."""
+    return np.array([s["variant"] == "recipe" for s in samples])
 
 
 def print_reliability(title: str, table: dict[str, Any]) -> None:
@@ -328,6 +357,9 @@ def parse_args() -> argparse.Namespace:
                         default=Path(__file__).parent / "results" / "confidence.json")
     parser.add_argument("--samples", type=Path,
                         default=Path(__file__).parent / "results" / "confidence_samples.json")
+    parser.add_argument("--workdir", type=Path, default=Path("out") / "confidence",
+                        help="where the sites, maps and runs are kept: a second call "
+                        "resumes from them (delete it after changing the recipe's code)")
     parser.add_argument("--from-samples", type=Path, nargs="+", metavar="FILE",
                         help="fit from these samples files (written by --samples) instead "
                         "of localizing")
@@ -341,9 +373,9 @@ def gather(args: argparse.Namespace) -> tuple[list[dict[str, Any]], dict[str, in
         return ([s for part in saved for s in part["samples"]],
                 {site: n for part in saved for site, n in part["queries"].items()})
     use_shared_weights()
-    with tempfile.TemporaryDirectory(prefix="rlocs-confidence-") as tmp:
-        samples, queries = collect(args.recipe, chosen_sites(args.sites, args.quick,
-                                                             Path(tmp)), Path(tmp))
+    workdir = args.workdir / ("quick" if args.quick else "full")
+    samples, queries = collect(args.recipe, chosen_sites(args.sites, args.quick, workdir),
+                               workdir)
     write_results(args.samples, {"command": sys.argv, "samples": samples, "queries": queries})
     return samples, queries
 
