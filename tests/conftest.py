@@ -104,31 +104,43 @@ def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Co
             f"put the scenes in {STRECHA}, or point RLOCS_SHARED elsewhere")
 
 
-# Under pytest-xdist (``--dist loadgroup``) the tests of one group run on one worker:
-# modules whose module-scoped fixtures take seconds, built once instead of once per worker,
+# Under pytest-xdist (``--dist loadgroup``) the tests of one group run on one worker. Every
+# test that uses a module- or class-scoped fixture is grouped with its module, so the fixture
+# is built once instead of once per worker (``_shares_a_module_fixture``; a module split over
+# both workers built each of its fixtures twice: 60-70 s of the suite on 2026-12-25). These
+# are grouped by name too: modules whose tests share costly state without such a fixture,
 # and the two Strecha runs that extract the same ALIKED features (one extracts, the other
 # reads ``strecha_cache``). Other tests go to whichever worker is free.
 XDIST_GROUPS = {
-    "tests/test_retrieval_training.py": "retrieval-training",  # trains a checkpoint
-    "tests/test_synthetic.py": "synthetic",  # renders streets
-    "tests/test_datasets.py": "datasets",  # renders and degrades streets
-    "tests/test_ablation.py": "ablation",  # runs ablation tables
-    "tests/test_html_report.py": "html-report",  # runs to report on
     "tests/test_ray.py": "ray",  # a local Ray cluster
     "tests/test_strecha_learned.py::test_learned_recipe_localizes_every_query[aliked]":
         "strecha-aliked",
     "tests/test_strecha_learned.py::test_learned_recipe_localizes_every_query"
     "[aliked-lightglue]": "strecha-aliked",
 }
+_MODULE_SCOPES = ("module", "class", "package")
+
+
+def _shares_a_module_fixture(item: pytest.Item) -> bool:
+    fixtures = getattr(item, "_fixtureinfo", None)
+    return fixtures is not None and any(
+        definitions[-1].scope in _MODULE_SCOPES
+        for definitions in fixtures.name2fixturedefs.values())
+
+
+def _xdist_group(item: pytest.Item) -> str | None:
+    module = item.nodeid.split("::")[0]
+    group = XDIST_GROUPS.get(item.nodeid, XDIST_GROUPS.get(module))
+    return group if group is not None or not _shares_a_module_fixture(item) else module
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Mark the tests of ``XDIST_GROUPS`` with their group. On a pytest-xdist worker, put
-    the files that have ``slow`` tests first, each file's tests still together and in their
+    """Mark each test with its pytest-xdist group (``_xdist_group``). On a worker, put the
+    files that have ``slow`` tests first, each file's tests still together and in their
     order (module fixtures are built once): the workers take work in this order, so the
     long tests start early instead of leaving one worker idle at the end."""
     for item in items:
-        group = XDIST_GROUPS.get(item.nodeid, XDIST_GROUPS.get(item.nodeid.split("::")[0]))
+        group = _xdist_group(item)
         if group is not None:
             item.add_marker(pytest.mark.xdist_group(group))
     if on_xdist_worker(config):
