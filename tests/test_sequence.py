@@ -122,7 +122,7 @@ class ScriptedLocalizer:
     def _result(self, name: str, pose: Pose, inliers: int) -> QueryResult:
         return QueryResult(name, pose, num_inliers=inliers, confidence=0.99)
 
-    def localize(self, name, pixels, camera, image_path=None) -> QueryResult:
+    def localize(self, name, pixels, camera, image_path=None, prior=None) -> QueryResult:
         return self._result(name, Pose(np.eye(3), np.zeros(3)), self.full_inliers)
 
     def track(self, name, pixels, camera, prediction, image_path=None, radius_px=None):

@@ -396,3 +396,23 @@ def test_sessions_are_bounded_in_number_and_age():
     with sessions.held("d"):
         pass
     assert len(sessions) == 1
+
+
+def test_a_prior_position_narrows_the_search_and_a_bad_prior_names_its_field(client,
+                                                                             small_scene):
+    images, truth = day_queries(small_scene)
+    centre = truth[images[0].key].center
+    near = client.post("/v1/localize", **upload(images[0], prior_position=", ".join(
+        f"{v:.3f}" for v in centre), prior_sigma_m="2"))
+    assert near.status_code == 200, near.text
+    prior = near.json()["prior"]
+    assert prior["source"] == "caller" and prior["used"] and prior["radius_m"] == 15.0
+    assert near.json()["localized"]
+    for fields, field in (({"latitude": "48.85"}, "longitude"),
+                          ({"latitude": "48.85", "longitude": "2.35"}, "latitude"),
+                          ({"prior_position": "1, 2"}, "prior_position"),
+                          ({"prior_position": "1, 2, 3", "prior_sigma_m": "-1"},
+                           "prior_sigma_m")):
+        bad = client.post("/v1/localize", **upload(images[0], **fields))
+        assert bad.status_code == 422 and bad.json()["field"] == field, (fields, bad.text)
+    assert client.post("/v1/localize", **upload(images[0])).json()["prior"] is None

@@ -332,6 +332,23 @@ class SequenceSettings(StrictModel):
         "it use localization.refinement.search_radius_px)")
 
 
+class PriorSettings(StrictModel):
+    """How a query's position prior (GNSS, EXIF GPS, the caller's odometry) narrows
+    retrieval: to the map images whose camera centre lies within the prior's radius
+    (docs/priors.md)."""
+
+    enabled: bool = Field(True, description="use the priors a query has; false: ignore them")
+    radius_sigmas: float = Field(
+        3.0, gt=0.0, le=100.0, description="the radius is this many standard deviations of "
+        "the prior's position (at least min_radius_m)")
+    min_radius_m: float = Field(
+        15.0, ge=0.0, le=1e7, description="the smallest radius: map images are taken some "
+        "metres from the points they see, so a query is matched with images a few metres away")
+    gnss_sigma_m: float = Field(
+        10.0, gt=0.0, le=1e6, description="the standard deviation of a GNSS or EXIF position, "
+        "which carries none (phones: 5-10 m in the open, more between buildings)")
+
+
 class LocalizationSettings(StrictModel):
     retrieval_top_k: PositiveInt = 3
     min_inliers: PositiveInt = 12
@@ -341,6 +358,7 @@ class LocalizationSettings(StrictModel):
     escalation: EscalationSettings = Field(default_factory=EscalationSettings)
     first_tier: FirstTierSettings = Field(default_factory=FirstTierSettings)
     sequence: SequenceSettings = Field(default_factory=SequenceSettings)
+    prior: PriorSettings = Field(default_factory=PriorSettings)
     confidence_model: Path | None = Field(
         None, description="the per-query confidence model (JSON written by "
         "benchmarks/calibrate_confidence.py); null: the one shipped, fitted for default.yaml")

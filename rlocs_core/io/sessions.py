@@ -28,6 +28,8 @@ RIGS_NAME = "rigs.txt"
 RIGS_FILE = Path("sensors") / RIGS_NAME
 IMAGES_DIR = Path("sensors") / "records_data"
 GNSS_FILE = Path("sensors") / "records_gnss.txt"
+# Where ``image_positions`` says positions came from when they are the photos' own.
+EXIF_GPS = "the images' EXIF GPS tags"
 
 # A kapture record is keyed by (timestamp, sensor id).
 RecordKey = tuple[int, str]
@@ -259,6 +261,19 @@ def read_gnss_records(root: Path) -> dict[int, tuple[float, float, float]]:
                              "x, y, z must be WGS84 longitude, latitude (degrees) and altitude")
         positions.setdefault(timestamp, values)
     return positions
+
+
+def image_positions(session: Session) -> tuple[dict[str, tuple[float, float, float]], str]:
+    """The WGS84 (latitude, longitude, altitude) of a session's images by name, and where
+    they were read: the session's GNSS records (``records_gnss.txt``, by timestamp), else
+    its photos' EXIF GPS tags; ({}, "") where neither has any."""
+    records = read_gnss_records(session.root)
+    named = {image.name: records[image.key[0]] for image in session.images
+             if image.key[0] in records}
+    if named:
+        return named, str(session.root / GNSS_FILE)
+    named = exif_positions(session.images)
+    return named, EXIF_GPS if named else ""
 
 
 def exif_positions(images: list[SessionImage]) -> dict[str, tuple[float, float, float]]:

@@ -47,13 +47,20 @@ class Retriever:
         # harmless, as both are the same index.
         return SearchIndex(self.descriptors, self.settings)
 
-    def retrieve(self, descriptor: np.ndarray, k: int) -> list[Candidate]:
+    def retrieve(self, descriptor: np.ndarray, k: int,
+                 among: np.ndarray | None = None) -> list[Candidate]:
         """The k map images most similar to the query descriptor, best first; ties are
-        broken by map order, so retrieval is reproducible."""
-        scores, indices = self.index.search(descriptor, k)
+        broken by map order, so retrieval is reproducible. ``among``: the indices of the
+        images to choose from (a position prior's), compared one by one; None: all."""
+        if among is None:
+            scores, indices = self.index.search(descriptor, k)
+            found = zip(indices[0], scores[0], strict=True)
+        else:
+            similarities = self.descriptors[among] @ np.asarray(descriptor, np.float32).ravel()
+            order = np.lexsort((among, -similarities))[:k]
+            found = zip(among[order], similarities[order], strict=True)
         return [Candidate(self.map.images[i].name, rank, float(score))
-                for rank, (i, score) in enumerate(zip(indices[0], scores[0], strict=True))
-                if i >= 0]
+                for rank, (i, score) in enumerate(found) if i >= 0]
 
 
 def describe_query(descriptor: GlobalDescriptor, query: Query, pixels: np.ndarray) -> np.ndarray:

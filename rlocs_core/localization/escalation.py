@@ -139,7 +139,8 @@ class Escalation:
               candidates: list[Candidate]) -> list[Candidate]:
         """The first ``top_k`` candidates: those held, then the new ones, matched now."""
         held = {c.name for c in candidates}
-        found = self.retriever.retrieve(descriptor, self.settings.more_candidates.top_k)
+        found = self.retriever.retrieve(descriptor, self.settings.more_candidates.top_k,
+                                        query.near_images)
         new = [c for c in found if c.name not in held]
         self.candidate_matcher.match_all(query, new, self.components.observation_filters)
         return candidates + new

@@ -29,6 +29,7 @@ from rlocs_core.localization.coarse import CoarseOutcome, verify_in_order
 from rlocs_core.localization.confidence import ConfidenceModel, pose_evidence
 from rlocs_core.localization.covariance import pose_covariance
 from rlocs_core.localization.escalation import Escalation, Step
+from rlocs_core.localization.prior import PositionPrior, use_prior
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.query_state import QueryState
 from rlocs_core.localization.records import Candidate, Failure, Inliers, PoseFit, QueryResult
@@ -174,23 +175,27 @@ class Localizer:
             raise InputError(f"the map's learned part (localization.escalation.learned): "
                              f"{error}") from None
 
-    def localize_file(self, image: SessionImage) -> QueryResult:
+    def localize_file(self, image: SessionImage,
+                      prior: PositionPrior | None = None) -> QueryResult:
         """Localize an image on disk; ``seconds`` covers reading the file too."""
         return from_file(image, lambda pixels, intrinsics: self.localize(
-            image.name, pixels, intrinsics, image_path=image.path))
+            image.name, pixels, intrinsics, image_path=image.path, prior=prior))
 
     def localize(self, name: str, pixels: np.ndarray, camera: Camera | QueryIntrinsics,
                  descriptor: np.ndarray | None = None,
-                 image_path: Path | None = None) -> QueryResult:
+                 image_path: Path | None = None,
+                 prior: PositionPrior | None = None) -> QueryResult:
         """Localize an RGB uint8 image taken with ``camera``; an image of another size than
         the camera's is an ``InputError``: its intrinsics would not apply. ``camera`` as
         ``QueryIntrinsics`` (``rlocs_core.io.intrinsics``): a scaled camera, or a prior
         whose focal length is estimated with the pose. ``descriptor``: the query's global
         descriptor where the caller has it (the learned step reuses the first attempt's),
         else computed here. ``image_path``: the file the pixels were read from, the key of
-        the feature cache (``use_feature_cache``)."""
+        the feature cache (``use_feature_cache``). ``prior``: where the query was taken,
+        which narrows retrieval to the map images near it (``localization.prior``)."""
         state = self._extracted(QueryState(
-            name, pixels, self._intrinsics(name, pixels, camera), image_path, descriptor))
+            name, pixels, self._intrinsics(name, pixels, camera), image_path, descriptor,
+            prior=use_prior(prior, self.map, self.settings.prior)))
         # Modules II-III with the first tier's descriptor, where the recipe has one.
         first = self._first_tier(state.query, pixels, state.conditioned, state.clock)
         if first.stands:
@@ -201,7 +206,8 @@ class Localizer:
                 state.steps.append(Step.SECOND_RETRIEVAL)
             # Module II: retrieval with the global descriptor.
             retrieved = self._retrieve(
-                state.global_descriptor(self.components.global_descriptor), state.clock)
+                state.global_descriptor(self.components.global_descriptor), state.query,
+                state.clock)
             # Module III: FM-PnP per candidate, clustering and re-ranking (or pooled PnP).
             state.candidates, state.coarse = self._coarse(state.query, retrieved,
                                                           first.reusable, state.clock)
@@ -215,6 +221,7 @@ class Localizer:
             self._finish(result, state.matched, state.coarse.fit, state.clock)
         if result.cam_from_world is None and self.learned is not None:
             result = self._learned_attempt(result, state)
+        result.prior = state.prior
         return result
 
     def track(self, name: str, pixels: np.ndarray, camera: Camera | QueryIntrinsics,
@@ -271,10 +278,13 @@ class Localizer:
                                        self.components.pose_solver,
                                        self.components.observation_filters, clock)
 
-    def _retrieve(self, descriptor: np.ndarray, clock: StageClock) -> list[Candidate]:
-        """Module II: the ``retrieval_top_k`` nearest mapping images."""
+    def _retrieve(self, descriptor: np.ndarray, query: Query,
+                  clock: StageClock) -> list[Candidate]:
+        """Module II: the ``retrieval_top_k`` nearest mapping images (of those near the
+        query's prior, where it has one)."""
         with clock.stage("retrieval"):
-            return self.retriever.retrieve(descriptor, self.settings.retrieval_top_k)
+            return self.retriever.retrieve(descriptor, self.settings.retrieval_top_k,
+                                           query.near_images)
 
     def _coarse(self, query: Query, candidates: list[Candidate], reused: list[Candidate],
                 clock: StageClock) -> tuple[list[Candidate], CoarseOutcome]:
@@ -291,8 +301,9 @@ class Localizer:
         way ``escalation`` records the step and ``seconds["learned"]`` its whole cost."""
         descriptor = state.global_descriptor(self.components.global_descriptor)
         clock = time.perf_counter()
+        prior = None if state.prior is None else state.prior.prior
         second = self.learned.localize(first.name, state.pixels, state.intrinsics, descriptor,
-                                       state.image_path)
+                                       state.image_path, prior)
         seconds = {**first.seconds, Step.LEARNED: time.perf_counter() - clock}
         steps = [*first.escalation, Step.LEARNED]
         if second.cam_from_world is None:
@@ -312,8 +323,9 @@ class Localizer:
             with state.clock.stage("segmentation"):
                 labels = sample_labels(segmenter.segment_named(state.name, state.pixels),
                                        features.keypoints)
+        near = None if state.prior is None else state.prior.images_within
         return Query(state.name, features, state.intrinsics.camera, labels,
-                     state.intrinsics.estimate_focal)
+                     state.intrinsics.estimate_focal, near)
 
     def _extract(self, pixels: np.ndarray, conditioned: bool,
                  image_path: Path | None) -> Features:

@@ -16,7 +16,8 @@ class Query:
 
     ``keypoint_labels`` (N,) are the Segmenter's labels under each keypoint, or None when
     the recipe has no Segmenter. ``estimate_focal``: the camera is a prior whose focal
-    length the pose solver estimates (a query without intrinsics).
+    length the pose solver estimates (a query without intrinsics). ``near_images``: the
+    indices of the map images a position prior leaves to retrieval; None: every image.
     """
 
     name: str
@@ -24,6 +25,7 @@ class Query:
     camera: Camera
     keypoint_labels: np.ndarray | None = None
     estimate_focal: bool = False
+    near_images: np.ndarray | None = None
 
     def with_camera(self, camera: Camera | None) -> Query:
         """The query seen through an estimated camera (a fit's); itself where None."""

@@ -14,6 +14,7 @@ from rlocs_core.io.intrinsics import QueryIntrinsics
 from rlocs_core.localization.candidates import describe_query
 from rlocs_core.localization.coarse import CoarseOutcome
 from rlocs_core.localization.escalation import Step
+from rlocs_core.localization.prior import PriorUse
 from rlocs_core.localization.query import Query
 from rlocs_core.localization.records import Candidate, QueryResult
 
@@ -28,7 +29,8 @@ class QueryState:
     step is given the first attempt's). ``candidates`` and ``coarse``: Modules II-III's
     outcome; ``matched``: the query the coarse pose was found with, which Module IV refines
     (the first tier's has only its strongest keypoints). ``steps``: the escalation steps
-    taken, in order; ``clock``: the seconds of each stage.
+    taken, in order; ``clock``: the seconds of each stage. ``prior``: what the query's
+    position prior left to retrieval, where it has one.
     """
 
     name: str
@@ -43,6 +45,7 @@ class QueryState:
     matched: Query | None = None
     steps: list[Step] = field(default_factory=list)
     clock: StageClock = field(default_factory=StageClock)
+    prior: PriorUse | None = None
 
     def global_descriptor(self, descriptor: GlobalDescriptor) -> np.ndarray:
         """The query's global descriptor by ``descriptor``: the one held, else computed now

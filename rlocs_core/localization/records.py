@@ -11,6 +11,7 @@ import numpy as np
 from rlocs_core.geometry import Camera, Pose
 from rlocs_core.io.intrinsics import GIVEN, QueryIntrinsics
 from rlocs_core.localization.covariance import PoseCovariance
+from rlocs_core.localization.prior import PriorUse
 
 
 class Failure(StrEnum):
@@ -190,7 +191,8 @@ class QueryResult:
     ``low_confidence``, kept for inspection (``cam_from_world`` is then None).
     ``sequence``: the path a frame of a sequence took (``localization.sequence``):
     ``tracked`` from its predecessors' prediction, ``full`` localization, or ``lost`` (tracked,
-    failed, then localized in full); None outside a sequence.
+    failed, then localized in full); None outside a sequence. ``prior``: the query's
+    position prior and what it left to retrieval (``localization.prior``); None without one.
     """
 
     name: str
@@ -214,6 +216,7 @@ class QueryResult:
     covariance: PoseCovariance | None = None
     rejected_pose: Pose | None = None
     sequence: str | None = None
+    prior: PriorUse | None = None
 
     @property
     def localized(self) -> bool:
@@ -248,6 +251,7 @@ class QueryResult:
             "rejected_pose": (None if self.rejected_pose is None
                               else pose_json(self.rejected_pose)),
             "sequence": self.sequence,
+            "prior": _optional_json(self.prior),
             # null where the camera was given for the image's size and used as it is
             "intrinsics": (None if self.intrinsics is None or self.intrinsics.source == GIVEN
                            else self.intrinsics.to_json(self.estimated_camera)),
@@ -262,6 +266,6 @@ def pose_json(pose: Pose | None) -> dict[str, Any]:
             "center": pose.center.tolist()}
 
 
-def _optional_json(value: Uncertainty | Inliers | PoseCovariance | None
+def _optional_json(value: Uncertainty | Inliers | PoseCovariance | PriorUse | None
                    ) -> dict[str, Any] | None:
     return None if value is None else value.to_json()

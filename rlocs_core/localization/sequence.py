@@ -24,6 +24,7 @@ from rlocs_core.geometry import Camera, Pose, position_error, rotation_error_deg
 from rlocs_core.io.intrinsics import QueryIntrinsics
 from rlocs_core.io.sessions import SessionImage
 from rlocs_core.localization.localizer import Localizer, from_file
+from rlocs_core.localization.prior import PositionPrior
 from rlocs_core.localization.records import QueryResult
 
 TRACKED, FULL, LOST = "tracked", "full", "lost"
@@ -67,9 +68,11 @@ class Sequence:
 
     def localize(self, localizer: Localizer, name: str, pixels: np.ndarray,
                  camera: Camera | QueryIntrinsics, timestamp: int,
-                 image_path: Path | None = None) -> QueryResult:
+                 image_path: Path | None = None,
+                 prior: PositionPrior | None = None) -> QueryResult:
         """The frame at ``timestamp`` (after the frames given before it), tracked where the
-        sequence predicts its pose, else localized in full; ``sequence`` says which."""
+        sequence predicts its pose, else localized in full (with ``prior``, where it has
+        one); ``sequence`` says which."""
         if self._last_timestamp is not None and timestamp <= self._last_timestamp:
             raise FrameOutOfOrder(f"frame {name}: timestamp {timestamp} is not after the "
                                   f"previous frame's, {self._last_timestamp}")
@@ -81,7 +84,7 @@ class Sequence:
             if self._holds(result, prediction):
                 return self._answer(result, TRACKED, timestamp)
             path = LOST
-        result = localizer.localize(name, pixels, camera, image_path=image_path)
+        result = localizer.localize(name, pixels, camera, image_path=image_path, prior=prior)
         return self._answer(result, path, timestamp)
 
     @property

@@ -42,6 +42,7 @@ from rlocs_core.io.sessions import (
     trajectories_to_kapture,
 )
 from rlocs_core.localization import Failure, Localizer, QueryResult
+from rlocs_core.localization.prior import PositionPrior, session_priors
 from rlocs_core.localization.sequence import SequenceLocalizer
 from rlocs_core.maps.storage import RECIPE_SNAPSHOT, load_map
 from rlocs_core.registry.digests import json_digest, source_digest
@@ -137,30 +138,34 @@ class LocalizationRun:
 
 
 class QueryLocalization(Task[SessionImage, QueryResult]):
-    """One query image against the map; a Ray worker loads the map and builds its plugins
-    once, from the recipe."""
+    """One query image against the map, with its position prior where the session has one
+    (``priors``, by image name); a Ray worker loads the map and builds its plugins once,
+    from the recipe."""
 
     prepared = ("localizer",)
 
     def __init__(self, recipe: Recipe, map_dir: Path, registry: Registry,
-                 localizer: Localizer | None = None) -> None:
+                 localizer: Localizer | None = None,
+                 priors: dict[str, PositionPrior] | None = None) -> None:
         self.recipe = recipe
         self.map_dir = map_dir
         self.registry = registry
         self.localizer = localizer
+        self.priors = priors or {}
 
     def prepare(self) -> None:
         if self.localizer is None:
             self.localizer = Localizer(load_map(self.map_dir), self.recipe, self.registry)
 
     def run(self, image: SessionImage) -> QueryResult:
-        return self.localizer.localize_file(image)
+        return self.localizer.localize_file(image, self.priors.get(image.name))
 
     def replica(self) -> QueryLocalization:
         """For another thread: a localizer of its own plugins (``Localizer.replica``) on the
         same loaded map, rather than the map loaded again."""
         localizer = None if self.localizer is None else self.localizer.replica()
-        return QueryLocalization(self.recipe, self.map_dir, self.registry, localizer)
+        return QueryLocalization(self.recipe, self.map_dir, self.registry, localizer,
+                                 self.priors)
 
 
 def localize_session(
@@ -197,7 +202,8 @@ def localize_session(
         found = _localize_sequences(localizer, recipe.localization.sequence,
                                     [session.images[i] for i in left], show_progress)
     else:
-        task = QueryLocalization(recipe, Path(map_dir).resolve(), registry, localizer)
+        priors = session_priors(session, localizer.map, recipe.localization.prior)
+        task = QueryLocalization(recipe, Path(map_dir).resolve(), registry, localizer, priors)
         executor = Executor.from_settings(recipe.execution, show_progress)
         found = executor.map_unordered(task, [session.images[i] for i in left], "queries",
                                        done=len(results) - len(left))

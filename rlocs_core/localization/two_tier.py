@@ -86,7 +86,8 @@ class FirstTier:
         tier). Retrieval describes the query with all its keypoints."""
         with clock.stage("retrieval"):
             candidates = self.retriever.retrieve(describe_query(self.descriptor, query, pixels),
-                                                 self.settings.retrieval_top_k)
+                                                 self.settings.retrieval_top_k,
+                                                 query.near_images)
         union = self.settings.first_tier.candidate_matching == "union"
         strongest = query.strongest(self.settings.first_tier.max_query_keypoints)
         candidates, coarse = verify_in_order(

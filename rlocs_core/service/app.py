@@ -21,6 +21,7 @@ from rlocs_core.errors import RlocsError
 from rlocs_core.geometry import Camera
 from rlocs_core.io.intrinsics import QueryIntrinsics, UnknownCamera
 from rlocs_core.localization import Localizer, QueryResult
+from rlocs_core.localization.prior import PositionPrior
 from rlocs_core.localization.sequence import FrameOutOfOrder
 from rlocs_core.service.camera_fields import CameraFields
 from rlocs_core.service.decoder import DecoderPool
@@ -29,6 +30,7 @@ from rlocs_core.service.guard import LOCALIZE_PATH, RequestGuard
 from rlocs_core.service.loading import Service, load_service
 from rlocs_core.service.page import mount_page
 from rlocs_core.service.pool import JobTimeout
+from rlocs_core.service.prior_fields import PriorFields
 from rlocs_core.service.redact import public_text
 from rlocs_core.service.schemas import (
     ErrorBody,
@@ -123,12 +125,26 @@ def _add_localize_route(app: FastAPI, service: Service) -> None:
         timestamp: Annotated[int | None, Form(
             ge=0, description="the frame's time in the session (increasing); by default "
             "one after the session's last")] = None,
+        prior_position: Annotated[str | None, Form(
+            max_length=200, description="where the photo was taken, in the map's frame: x, y, "
+            "z in metres (e.g. from the device's odometry); narrows retrieval to the map "
+            "images near it (docs/priors.md)")] = None,
+        latitude: Annotated[float | None, Form(
+            description="the photo's WGS84 latitude, for a map aligned to GNSS; by default "
+            "its EXIF GPS position")] = None,
+        longitude: Annotated[float | None, Form(description="its WGS84 longitude")] = None,
+        altitude: Annotated[float | None, Form(description="its altitude in metres")] = None,
+        prior_sigma_m: Annotated[float | None, Form(
+            description="the prior's standard deviation in metres; by default "
+            "localization.prior.gnss_sigma_m")] = None,
     ) -> LocalizeResponse:
         """Localize one photo against the map: taken with the given camera, or, with no
         camera fields, with its focal length estimated (a prior from its EXIF); with a
         ``session``, as the next frame of the device's sequence."""
         fields = CameraFields(model, width, height, params)
         fields.check()
+        prior = PriorFields(prior_position, latitude, longitude, altitude, prior_sigma_m)
+        prior.check()
         data = await read_upload(image, service.settings.max_image_bytes)
         # On a thread: the walk of a 20 MB JPEG takes milliseconds the event loop must not
         # wait for (numpy releases the GIL while it counts the scans).
@@ -137,7 +153,8 @@ def _add_localize_route(app: FastAPI, service: Service) -> None:
         frame = None if session is None else Frame(service.sessions, session, timestamp)
         job = partial(localize_upload, data=data, header=header, camera=camera, name=name,
                       submitted=time.perf_counter(), decoders=service.decoders,
-                      job_timeout_s=service.settings.job_timeout_s, frame=frame)
+                      job_timeout_s=service.settings.job_timeout_s, frame=frame,
+                      prior_fields=prior)
         return LocalizeResponse.model_validate(await _run(service, job))
 
 
@@ -168,11 +185,12 @@ class Frame:
     timestamp: int | None
 
     def localize(self, localizer: Localizer, name: str, pixels: np.ndarray,
-                 intrinsics: QueryIntrinsics) -> QueryResult:
+                 intrinsics: QueryIntrinsics, prior: PositionPrior | None) -> QueryResult:
         with self.sessions.held(self.session) as sequence:
             timestamp = sequence.next_timestamp if self.timestamp is None else self.timestamp
             try:
-                return sequence.localize(localizer, name, pixels, intrinsics, timestamp)
+                return sequence.localize(localizer, name, pixels, intrinsics, timestamp,
+                                         prior=prior)
             except FrameOutOfOrder as error:
                 raise RequestError(422, "invalid_input", "timestamp", str(error)) from None
 
@@ -180,7 +198,8 @@ class Frame:
 def localize_upload(localizer: Localizer, data: bytes, header: ImageHeader,
                     camera: Camera | UnknownCamera, name: str, submitted: float,
                     decoders: DecoderPool, job_timeout_s: float,
-                    frame: Frame | None = None) -> dict[str, Any]:
+                    frame: Frame | None = None,
+                    prior_fields: PriorFields | None = None) -> dict[str, Any]:
     """Decode (in a child process, killed past ``job_timeout_s``) and localize on a worker:
     the ``queries.json`` record plus the map points of the inliers. ``seconds`` as
     ``Localizer.localize_file`` reports them (``read`` is the decoding here), plus the wait
@@ -188,9 +207,10 @@ def localize_upload(localizer: Localizer, data: bytes, header: ImageHeader,
     start = time.perf_counter()
     pixels = decode(data, header, decoders, time.monotonic() + job_timeout_s)
     intrinsics = upload_intrinsics(pixels, camera, data)
+    prior = (prior_fields or PriorFields()).prior(localizer.map, localizer.settings.prior, data)
     read_seconds = time.perf_counter() - start
-    result = (localizer.localize(name, pixels, intrinsics) if frame is None
-              else frame.localize(localizer, name, pixels, intrinsics))
+    result = (localizer.localize(name, pixels, intrinsics, prior=prior) if frame is None
+              else frame.localize(localizer, name, pixels, intrinsics, prior))
     result.seconds = {"queue": start - submitted, "read": read_seconds, **result.seconds,
                       "total": time.perf_counter() - start}
     points = (None if result.inliers is None

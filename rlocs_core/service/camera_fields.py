@@ -81,20 +81,23 @@ def parse_camera(model: str, width: int, height: int, params: str) -> Camera:
     return camera
 
 
-def parse_numbers(text: str) -> list[float]:
-    """Numbers separated by commas and/or spaces, optionally inside [ ]."""
+def parse_numbers(text: str, field: str = "params",
+                  example: str = "[256, 256, 160, 120] (fx, fy, cx, cy for PINHOLE) or "
+                                 "256,256,160,120") -> list[float]:
+    """Numbers separated by commas and/or spaces, optionally inside [ ]; a 422 naming
+    ``field`` (with an ``example``) where they are not."""
     text = text.strip()
     if text.startswith("[") and text.endswith("]"):
         text = text[1:-1]
     parts = text.replace(",", " ").split()
     if not parts:
-        raise field_error("params", "params is empty; give the intrinsics, e.g. "
-                          "[fx, fy, cx, cy] for PINHOLE", code="missing_field")
+        raise field_error(field, f"{field} is empty; give it, e.g. {example}",
+                          code="missing_field")
     try:
         return [float(part) for part in parts]
     except ValueError:
-        raise field_error("params", f"params {_clip(text)!r} is not a list of numbers; write "
-                          "e.g. [256, 256, 160, 120] or 256,256,160,120") from None
+        raise field_error(field, f"{field} {_clip(text)!r} is not a list of numbers; write "
+                          f"e.g. {example}") from None
 
 
 def _clip(text: str, length: int = 60) -> str:

@@ -7,7 +7,7 @@ checks that the two stay equal.
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -115,6 +115,20 @@ class IntrinsicsRecord(BaseModel):
     exif: ExifRecord | None = Field(description="the EXIF tags read for the prior")
 
 
+class PriorRecord(BaseModel):
+    source: Literal["caller", "gnss", "exif"] = Field(
+        description="caller: prior_position; gnss: latitude and longitude; exif: the photo's "
+        "GPS tags")
+    position: Vector3 = Field(description="the prior's camera centre in the map's frame, "
+                              "metres")
+    sigma_m: float
+    radius_m: float = Field(description="retrieval chose among the map images within this "
+                            "distance of the position")
+    used: bool = Field(description="false where no map image was within the radius: the "
+                       "whole map was searched")
+    images_within: int
+
+
 class LocalizeResponse(PoseFields):
     """The answer for one uploaded photo: a ``queries.json`` record, plus the inliers' points.
 
@@ -148,6 +162,9 @@ class LocalizeResponse(PoseFields):
     sequence: str | None = Field(
         None, description="with a `session`: the path the frame took, tracked (from the "
         "device's poses before), full or lost (tracking failed, then localized in full)")
+    prior: PriorRecord | None = Field(
+        None, description="the upload's position prior and what it left to retrieval "
+        "(docs/priors.md); null without one")
     confidence: float | None = Field(
         None, description="the calibrated probability that the returned pose is within "
         "(0.25 m, 2°) (docs/night.md); null when not localized or when Module IV is off")

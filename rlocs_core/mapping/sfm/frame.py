@@ -14,11 +14,9 @@ from rlocs_core.config.settings import SfmSettings
 from rlocs_core.errors import InputError
 from rlocs_core.geometry import Pose
 from rlocs_core.io.sessions import (
-    GNSS_FILE,
     TRAJECTORIES_FILE,
     Session,
-    exif_positions,
-    read_gnss_records,
+    image_positions,
 )
 
 # A similarity has 7 degrees of freedom: three positions fix it, and RANSAC needs them.
@@ -49,12 +47,7 @@ def session_references(session: Session, given: dict[str, Pose]) -> References:
         return References("given_poses", {name: pose.center for name, pose in given.items()},
                           axes={name: pose.rotation[2] for name, pose in given.items()},
                           read_from=str(session.root / TRAJECTORIES_FILE))
-    records = read_gnss_records(session.root)
-    named = {image.name: records[image.key[0]] for image in session.images
-             if image.key[0] in records}
-    read_from = str(session.root / GNSS_FILE)
-    if not named:
-        named, read_from = exif_positions(session.images), "the images' EXIF GPS tags"
+    named, read_from = image_positions(session)
     if not named:
         return References("arbitrary", {})
     wgs84 = np.array(list(named.values()))
