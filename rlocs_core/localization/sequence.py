@@ -136,12 +136,14 @@ class SequenceLocalizer:
         self.sequence = Sequence(self.settings)
 
     def localize(self, name: str, pixels: np.ndarray, camera: Camera | QueryIntrinsics,
-                 timestamp: int, image_path: Path | None = None) -> QueryResult:
+                 timestamp: int, image_path: Path | None = None,
+                 prior: PositionPrior | None = None) -> QueryResult:
         """``Sequence.localize`` with this localizer."""
         return self.sequence.localize(self.localizer, name, pixels, camera, timestamp,
-                                      image_path)
+                                      image_path, prior)
 
-    def localize_file(self, image: SessionImage) -> QueryResult:
+    def localize_file(self, image: SessionImage,
+                      prior: PositionPrior | None = None) -> QueryResult:
         """``localize`` of a session's image on disk, at its record's timestamp."""
         return from_file(image, lambda pixels, intrinsics: self.localize(
-            image.name, pixels, intrinsics, image.key[0], image.path))
+            image.name, pixels, intrinsics, image.key[0], image.path, prior))

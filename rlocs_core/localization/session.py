@@ -198,11 +198,11 @@ def localize_session(
         print(f"rlocs: resuming from {journal.path}: {len(results) - len(left)} of "
               f"{len(results)} queries done, {len(left)} left", file=sys.stderr)
     clock = time.perf_counter()
+    priors = session_priors(session, localizer.map, recipe.localization.prior)
     if recipe.localization.sequence.enabled:
         found = _localize_sequences(localizer, recipe.localization.sequence,
-                                    [session.images[i] for i in left], show_progress)
+                                    [session.images[i] for i in left], priors, show_progress)
     else:
-        priors = session_priors(session, localizer.map, recipe.localization.prior)
         task = QueryLocalization(recipe, Path(map_dir).resolve(), registry, localizer, priors)
         executor = Executor.from_settings(recipe.execution, show_progress)
         found = executor.map_unordered(task, [session.images[i] for i in left], "queries",
@@ -221,11 +221,12 @@ def localize_session(
 
 
 def _localize_sequences(localizer: Localizer, settings: SequenceSettings,
-                        images: list[SessionImage], show_progress: bool,
-                        ) -> Iterator[tuple[int, QueryResult]]:
+                        images: list[SessionImage], priors: dict[str, PositionPrior],
+                        show_progress: bool) -> Iterator[tuple[int, QueryResult]]:
     """Each camera's images (or all, ``streams: session``) as one sequence in timestamp order
-    (``SequenceLocalizer``), in this process: a frame waits for the one before it. Yields
-    (position in ``images``, result) as ``Executor.map_unordered`` does."""
+    (``SequenceLocalizer``), in this process: a frame waits for the one before it; a frame
+    localized in full takes its prior. Yields (position in ``images``, result) as
+    ``Executor.map_unordered`` does."""
     streams: dict[str, list[int]] = {}
     for position in sorted(range(len(images)), key=lambda p: images[p].key[0]):
         stream = images[position].key[1] if settings.streams == "sensor" else ""
@@ -235,7 +236,8 @@ def _localize_sequences(localizer: Localizer, settings: SequenceSettings,
         for positions in streams.values():
             sequence = SequenceLocalizer(localizer, settings)
             for position in positions:
-                yield position, sequence.localize_file(images[position])
+                image = images[position]
+                yield position, sequence.localize_file(image, priors.get(image.name))
                 progress.update()
 
 
