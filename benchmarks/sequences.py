@@ -5,7 +5,9 @@ in path order (midday, sunset, night, against the midday mapping session's map; 
 gives every frame a sensor of its own, so the whole session is one sequence).
 
 Per set and mode it prints recall and precision within (0.25 m, 2°), the frames localized,
-seconds per frame and the share of frames tracked; for the rig, each camera's recall. A
+seconds per frame and the share of frames tracked; for the rig, each camera's recall and
+median error, its frames localized jointly (``localization.rig``, the default) and each
+camera alone (mode ``alone``). A
 forced loss: the day walk again with its middle frame blanked (the lens covered), and how
 many frames it took to track again.
 
@@ -35,6 +37,7 @@ from rlocs_core.synthetic.walk import WalkConfig, generate_walk
 PAVILION = REPO.parent / "shared" / "datasets" / "pavilion"
 THRESHOLD = [(0.25, 2.0)]
 SEQUENCE = ["localization.sequence.enabled=true"]
+ALONE = ["localization.rig.enabled=false"]
 
 
 def parse_args() -> argparse.Namespace:
@@ -72,15 +75,17 @@ def scores(evaluation: Evaluation, names: set[str] | None = None) -> dict[str, f
     right = sum(q.position_error_m <= THRESHOLD[0][0] and q.rotation_error_deg <= THRESHOLD[0][1]
                 for q in frames)
     localized = sum(q.localized for q in frames)
+    errors = [q.position_error_m for q in frames if q.localized]
     return {"frames": len(frames), "localized": localized,
             "recall": 100.0 * right / max(len(frames), 1),
-            "precision": 100.0 * right / localized if localized else float("nan")}
+            "precision": 100.0 * right / localized if localized else float("nan"),
+            "median_position_error_m": float(np.median(errors)) if errors else float("nan")}
 
 
 def run_set(recipe_path: Path, map_dir: Path, query: QuerySet, out: Path, mode: str) -> dict:
     overrides = SEQUENCE + (["localization.sequence.streams=session"]
                             if query.label.startswith("chair-") else [])
-    recipe = load_recipe(recipe_path, overrides if mode == "sequence" else [])
+    recipe = load_recipe(recipe_path, {"sequence": overrides, "alone": ALONE}.get(mode, []))
     run = localize_with(recipe, map_dir, query, out, THRESHOLD)
     paths = [record.get("sequence") for record in run.records]
     result = {"set": query.label, "mode": mode, **scores(run.evaluation),
@@ -119,7 +124,8 @@ def print_result(result: dict) -> None:
              else ""))
     for camera, part in result.get("per_camera", {}).items():
         print(f"{'':18s} {camera:8s} {part['localized']:3d}/{part['frames']:<3d}"
-              f" recall {part['recall']:5.1f}  precision {part['precision']:5.1f}")
+              f" recall {part['recall']:5.1f}  precision {part['precision']:5.1f}"
+              f"  median {1000 * part['median_position_error_m']:.1f} mm")
 
 
 def main() -> None:
@@ -132,7 +138,8 @@ def main() -> None:
             mapping, queries = walk_sets(work, args.frames) if name == "walk" else pavilion_sets()
             map_dir = build_scene_map(load_recipe(recipe_path), mapping, work / f"{name}-map")
             for query in queries:
-                for mode in ("frames", "sequence"):
+                for mode in ("frames", "sequence") + (("alone",) if query.label == "walk_rig"
+                                                      else ()):
                     results.append(run_set(recipe_path, map_dir, query, work / f"{query.label}"
                                            f"-{mode}", mode))
                     print_result(results[-1])

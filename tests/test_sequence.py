@@ -25,19 +25,7 @@ from rlocs_core.localization.sequence import (
 from rlocs_core.localization.session import localize_session
 from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.recipes import load_recipe
-from rlocs_core.synthetic import SyntheticSceneConfig
-from rlocs_core.synthetic.walk import WalkConfig, generate_walk
 from tests.conftest import DEFAULT_RECIPE
-
-# The street of the ``small_scene`` fixture, walked past its first leg's mapping images.
-SMALL_STREET = SyntheticSceneConfig(seed=3, width=320, height=240, num_mapping=8,
-                                    num_query_day=3, num_query_night=3)
-
-
-@pytest.fixture(scope="module")
-def walk(tmp_path_factory):
-    root = tmp_path_factory.mktemp("walk")
-    return generate_walk(root, SMALL_STREET, WalkConfig(num_frames=8, step_m=0.5))
 
 
 @pytest.fixture(scope="module")
@@ -63,8 +51,8 @@ def test_a_constant_motion_is_carried_on():
     assert 0.0 < position_error(halfway, second) < position_error(third, second)
 
 
-def test_frames_are_tracked_between_full_localizations(walk, localizer):
-    images, truth = frames_of(walk)
+def test_frames_are_tracked_between_full_localizations(small_walk, localizer):
+    images, truth = frames_of(small_walk)
     sequence = SequenceLocalizer(localizer, SequenceSettings(enabled=True, full_every=4))
     results = [sequence.localize_file(image) for image in images]
     # The second frame has no motion to go on: one pose alone predicts nothing.
@@ -78,8 +66,8 @@ def test_frames_are_tracked_between_full_localizations(walk, localizer):
     assert all("retrieval" not in r.seconds and r.candidates == [] for r in tracked)
 
 
-def test_a_lost_frame_is_localized_in_full_and_tracking_resumes(walk, localizer):
-    images, truth = frames_of(walk)
+def test_a_lost_frame_is_localized_in_full_and_tracking_resumes(small_walk, localizer):
+    images, truth = frames_of(small_walk)
     sequence = SequenceLocalizer(localizer, SequenceSettings(enabled=True))
     for image in images[:3]:
         sequence.localize_file(image)
@@ -97,16 +85,16 @@ def test_a_lost_frame_is_localized_in_full_and_tracking_resumes(walk, localizer)
         sequence.localize_file(images[0])
 
 
-def test_a_session_as_a_sequence_records_each_frame_s_path(walk, small_map, tmp_path):
+def test_a_session_as_a_sequence_records_each_frame_s_path(small_walk, small_map, tmp_path):
     recipe = load_recipe(DEFAULT_RECIPE, ["localization.sequence.enabled=true"])
-    run = localize_session(recipe, small_map, walk / "walk_rig", tmp_path / "out",
+    run = localize_session(recipe, small_map, small_walk / "walk_rig", tmp_path / "out",
                            show_progress=False)
     records = json.loads((tmp_path / "out" / "queries.json").read_text())
     paths = {record["name"]: record["sequence"] for record in records}
     # Each camera of the rig is its own sequence, each starting in full.
     assert paths["walk_0000.png"] == paths["right_0000.png"] == FULL
     assert sum(path == TRACKED for path in paths.values()) >= 10
-    truth = read_trajectories(walk / "ground_truth" / "walk_rig" / "trajectories.txt")
+    truth = read_trajectories(small_walk / "ground_truth" / "walk_rig" / "trajectories.txt")
     for key, pose in run.estimates.items():
         assert position_error(pose, truth[key]) < 0.25
 

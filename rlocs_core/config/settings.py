@@ -349,6 +349,15 @@ class PriorSettings(StrictModel):
         "which carries none (phones: 5-10 m in the open, more between buildings)")
 
 
+class RigSettings(StrictModel):
+    """How a query session's rig frames (kapture ``rigs.txt``) are localized (docs/rigs.md)."""
+
+    enabled: bool = Field(True, description="localize a rig's cameras at one timestamp "
+                          "jointly; false: each image alone")
+    max_error_px: float = Field(4.0, gt=0.0, le=1000.0, description="the joint solve's "
+                                "RANSAC threshold, in pixels")
+
+
 class LocalizationSettings(StrictModel):
     retrieval_top_k: PositiveInt = 3
     min_inliers: PositiveInt = 12
@@ -359,6 +368,7 @@ class LocalizationSettings(StrictModel):
     first_tier: FirstTierSettings = Field(default_factory=FirstTierSettings)
     sequence: SequenceSettings = Field(default_factory=SequenceSettings)
     prior: PriorSettings = Field(default_factory=PriorSettings)
+    rig: RigSettings = Field(default_factory=RigSettings)
     confidence_model: Path | None = Field(
         None, description="the per-query confidence model (JSON written by "
         "benchmarks/calibrate_confidence.py); null: the one shipped, fitted for default.yaml")

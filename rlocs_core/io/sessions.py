@@ -221,6 +221,16 @@ def _camera_trajectories(path: Path, rigs: Path | None = None) -> kapture.Trajec
                                                     kcsv.rigs_from_file))
 
 
+def read_rigs(root: Path) -> dict[str, tuple[str, Pose]]:
+    """Each rig camera's rig and ``cam_from_rig`` (kapture's ``sensors/rigs.txt``: a sensor's
+    pose in its rig), by sensor id; {} without the file."""
+    if not (Path(root) / RIGS_FILE).is_file():
+        return {}
+    rigs = _parse(Path(root), RIGS_FILE, kcsv.rigs_from_file)
+    return {sensor: (rig, Pose.from_quaternion(np.asarray(pose.r_raw), np.asarray(pose.t_raw)))
+            for rig, sensors in rigs.items() for sensor, pose in sensors.items()}
+
+
 def read_trajectories(path: Path, rigs: Path | None = None) -> dict[RecordKey, Pose]:
     """A kapture trajectories file as {(timestamp, sensor id): cam_from_world}, rig poses
     given as their cameras' (``rigs``, else the ``rigs.txt`` beside the file)."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -12,6 +12,9 @@ from rlocs_core.geometry import Camera, Pose
 from rlocs_core.io.intrinsics import GIVEN, QueryIntrinsics
 from rlocs_core.localization.covariance import PoseCovariance
 from rlocs_core.localization.prior import PriorUse
+
+if TYPE_CHECKING:  # rig.py localizes, so it imports these records
+    from rlocs_core.localization.rig import RigRecord
 
 
 class Failure(StrEnum):
@@ -193,6 +196,7 @@ class QueryResult:
     ``tracked`` from its predecessors' prediction, ``full`` localization, or ``lost`` (tracked,
     failed, then localized in full); None outside a sequence. ``prior``: the query's
     position prior and what it left to retrieval (``localization.prior``); None without one.
+    ``rig``: how the image's rig frame was localized (``localization.rig``); None outside one.
     """
 
     name: str
@@ -217,6 +221,7 @@ class QueryResult:
     rejected_pose: Pose | None = None
     sequence: str | None = None
     prior: PriorUse | None = None
+    rig: RigRecord | None = None
 
     @property
     def localized(self) -> bool:
@@ -252,6 +257,7 @@ class QueryResult:
                               else pose_json(self.rejected_pose)),
             "sequence": self.sequence,
             "prior": _optional_json(self.prior),
+            "rig": None if self.rig is None else self.rig.to_json(),
             # null where the camera was given for the image's size and used as it is
             "intrinsics": (None if self.intrinsics is None or self.intrinsics.source == GIVEN
                            else self.intrinsics.to_json(self.estimated_camera)),

@@ -38,11 +38,13 @@ from rlocs_core.io.sessions import (
     RecordKey,
     Session,
     SessionImage,
+    read_rigs,
     read_session,
     trajectories_to_kapture,
 )
 from rlocs_core.localization import Failure, Localizer, QueryResult
 from rlocs_core.localization.prior import PositionPrior, session_priors
+from rlocs_core.localization.rig import RigLocalizer, rig_frames
 from rlocs_core.localization.sequence import SequenceLocalizer
 from rlocs_core.maps.storage import RECIPE_SNAPSHOT, load_map
 from rlocs_core.registry.digests import json_digest, source_digest
@@ -168,6 +170,26 @@ class QueryLocalization(Task[SessionImage, QueryResult]):
                                  self.priors)
 
 
+class RigFrameLocalization(QueryLocalization):
+    """The images of one rig frame (``rig_frames``) against the map, jointly
+    (``RigLocalizer``); an image of no rig alone."""
+
+    def __init__(self, recipe: Recipe, map_dir: Path, registry: Registry,
+                 localizer: Localizer | None, priors: dict[str, PositionPrior],
+                 rigs: dict[str, tuple[str, Pose]]) -> None:
+        super().__init__(recipe, map_dir, registry, localizer, priors)
+        self.rigs = rigs
+
+    def run(self, frame: list[SessionImage]) -> list[QueryResult]:
+        return RigLocalizer(self.localizer, self.rigs, self.recipe.localization.rig
+                            ).localize_frame(frame, self.priors)
+
+    def replica(self) -> RigFrameLocalization:
+        copy = super().replica()
+        return RigFrameLocalization(self.recipe, self.map_dir, self.registry, copy.localizer,
+                                    self.priors, self.rigs)
+
+
 def localize_session(
     recipe: Recipe, map_dir: Path, query_dir: Path, out_dir: Path,
     registry: Registry | None = None, show_progress: bool = True,
@@ -199,14 +221,20 @@ def localize_session(
               f"{len(results)} queries done, {len(left)} left", file=sys.stderr)
     clock = time.perf_counter()
     priors = session_priors(session, localizer.map, recipe.localization.prior)
+    images = [session.images[i] for i in left]
+    rigs = read_rigs(session.root) if recipe.localization.rig.enabled else {}
+    executor = Executor.from_settings(recipe.execution, show_progress)
     if recipe.localization.sequence.enabled:
-        found = _localize_sequences(localizer, recipe.localization.sequence,
-                                    [session.images[i] for i in left], priors, show_progress)
+        found = _localize_sequences(localizer, recipe.localization.sequence, images, priors,
+                                    show_progress)
+    elif rigs:
+        frames = rig_frames(images, rigs)
+        task = RigFrameLocalization(recipe, Path(map_dir).resolve(), registry, localizer,
+                                    priors, rigs)
+        found = _by_image(executor.map_unordered(task, frames, "frames"), frames, images)
     else:
         task = QueryLocalization(recipe, Path(map_dir).resolve(), registry, localizer, priors)
-        executor = Executor.from_settings(recipe.execution, show_progress)
-        found = executor.map_unordered(task, [session.images[i] for i in left], "queries",
-                                       done=len(results) - len(left))
+        found = executor.map_unordered(task, images, "queries", done=len(results) - len(left))
     for position, result in found:
         image = session.images[left[position]]
         journal.append(image.name, _journal_payload(image, result))
@@ -218,6 +246,15 @@ def localize_session(
                       Path(recorded_map or map_dir))
     journal.remove()
     return run
+
+
+def _by_image(found: Iterator[tuple[int, list[QueryResult]]], frames: list[list[SessionImage]],
+              images: list[SessionImage]) -> Iterator[tuple[int, QueryResult]]:
+    """(position in ``images``, result) of each image of the frames as they finish."""
+    positions = {id(image): position for position, image in enumerate(images)}
+    for frame, results in found:
+        for image, result in zip(frames[frame], results, strict=True):
+            yield positions[id(image)], result
 
 
 def _localize_sequences(localizer: Localizer, settings: SequenceSettings,
