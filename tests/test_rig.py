@@ -37,12 +37,20 @@ def errors(out, walk):
     return records, found
 
 
+BLIND = "right_0003.png"  # one camera of one frame sees nothing (a covered lens)
+
+
 @pytest.fixture(scope="module")
 def joint_and_alone(small_map, small_walk, tmp_path_factory):
+    """The walk's rig session, one image blanked, localized jointly and each image alone."""
     out = tmp_path_factory.mktemp("rig")
+    session = out / "walk_rig"
+    shutil.copytree(small_walk / "walk_rig", session)
+    blind = next((session / "sensors" / "records_data").rglob(BLIND))
+    cv2.imwrite(str(blind), np.zeros_like(cv2.imread(str(blind))))
     for name, overrides in (("joint", []), ("alone", ["localization.rig.enabled=false"])):
-        localize_session(load_recipe(DEFAULT_RECIPE, overrides), small_map,
-                         small_walk / "walk_rig", out / name, show_progress=False)
+        localize_session(load_recipe(DEFAULT_RECIPE, overrides), small_map, session,
+                         out / name, show_progress=False)
     return out
 
 
@@ -52,7 +60,9 @@ def test_a_rig_frame_is_localized_jointly(joint_and_alone, small_walk):
     assert all(record["rig"]["rig"] == "rig" and record["rig"]["cameras"] == 2
                for record in records)
     assert {record["rig"]["path"] for record in records} <= {JOINT, TRACKED, FROM_RIG}
-    assert len(found) == len(records) >= len(alone)
+    # Every image gets a pose, the blind one too; alone, the blind one gets none.
+    assert len(found) == len(records) > len(alone)
+    assert not any(name.endswith(BLIND) for name in alone)
     assert all(metres < 0.25 and degrees < 2.0 for metres, degrees in found.values()), found
     # One rig pose per frame: both cameras' records carry the same one.
     by_rig_pose = {}
@@ -63,19 +73,11 @@ def test_a_rig_frame_is_localized_jointly(joint_and_alone, small_walk):
         [m for m, _ in alone.values()]) + 0.005
 
 
-def test_a_camera_that_sees_nothing_gets_the_rig_s_pose_marked(small_map, small_walk,
-                                                                tmp_path):
-    session = tmp_path / "walk_rig"
-    shutil.copytree(small_walk / "walk_rig", session)
-    blind = sorted((session / "sensors" / "records_data").rglob("right_0003.png"))[0]
-    cv2.imwrite(str(blind), np.zeros_like(cv2.imread(str(blind))))
-    localize_session(load_recipe(DEFAULT_RECIPE), small_map, session, tmp_path / "out",
-                     show_progress=False)
-    records = {r["name"]: r for r in json.loads((tmp_path / "out" / QUERY_RECORDS).read_text())}
-    record = next(r for name, r in records.items() if name.endswith("right_0003.png"))
+def test_a_camera_that_sees_nothing_gets_the_rig_s_pose_marked(joint_and_alone, small_walk):
+    records, found = errors(joint_and_alone / "joint", small_walk)
+    record = next(r for r in records if r["name"].endswith(BLIND))
     assert record["localized"] and record["rig"]["path"] == FROM_RIG
     assert record["rig"]["own_inliers"] == 0 and record["num_inliers"] == 0
-    _, found = errors(tmp_path / "out", small_walk)
     metres, degrees = found[record["name"]]
     assert metres < 0.25 and degrees < 2.0
 
