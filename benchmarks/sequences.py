@@ -12,7 +12,11 @@ forced loss: the day walk again with its middle frame blanked (the lens covered)
 many frames it took to track again.
 
     .venv/bin/python benchmarks/sequences.py [--frames 60] [--sets walk pavilion]
-        [--json benchmarks/results/sequences.json]
+        [--street full|small] [--step 0.25] [--json benchmarks/results/sequences.json]
+
+``--street small`` walks the test suite's small street (320x240, ``tests/conftest.py``'s
+``small_scene``, ``rlocs_core.synthetic.SMALL_STREET``) instead of the full one: a run of
+minutes.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from rlocs_core.evaluation.recall import Evaluation
 from rlocs_core.io.sessions import read_session
 from rlocs_core.localization.session import QUERY_RECORDS
 from rlocs_core.registry.recipes import load_recipe
-from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
+from rlocs_core.synthetic import SMALL_STREET, SyntheticSceneConfig, generate_scene
 from rlocs_core.synthetic.walk import WalkConfig, generate_walk
 
 PAVILION = REPO.parent / "shared" / "datasets" / "pavilion"
@@ -45,17 +49,20 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--frames", type=int, default=60, help="frames of the street walk")
     parser.add_argument("--sets", nargs="+", default=["walk", "pavilion"],
                         choices=["walk", "pavilion"])
+    parser.add_argument("--street", choices=["full", "small"], default="full")
+    parser.add_argument("--step", type=float, default=0.25, help="metres between frames")
     parser.add_argument("--recipe", default=str(REPO / "recipes" / "default.yaml"))
     parser.add_argument("--json", type=Path,
                         default=REPO / "benchmarks" / "results" / "sequences.json")
     return parser.parse_args()
 
 
-def walk_sets(work: Path, frames: int) -> tuple[Path, list[QuerySet]]:
+def walk_sets(work: Path, frames: int, street: str, step_m: float
+              ) -> tuple[Path, list[QuerySet]]:
     """The street's mapping session and its walk's query sets."""
-    config = SyntheticSceneConfig(seed=0)
+    config = SMALL_STREET if street == "small" else SyntheticSceneConfig(seed=0)
     generate_scene(work / "street", config)
-    generate_walk(work / "street", config, WalkConfig(num_frames=frames))
+    generate_walk(work / "street", config, WalkConfig(num_frames=frames, step_m=step_m))
     return work / "street" / "mapping", [
         QuerySet(f"walk_{kind}", work / "street" / f"walk_{kind}",
                  work / "street" / "ground_truth" / f"walk_{kind}" / "trajectories.txt")
@@ -135,7 +142,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="rlocs-sequences-") as tmp:
         work = Path(tmp)
         for name in args.sets:
-            mapping, queries = walk_sets(work, args.frames) if name == "walk" else pavilion_sets()
+            mapping, queries = (walk_sets(work, args.frames, args.street, args.step)
+                                if name == "walk" else pavilion_sets())
             map_dir = build_scene_map(load_recipe(recipe_path), mapping, work / f"{name}-map")
             for query in queries:
                 for mode in ("frames", "sequence") + (("alone",) if query.label == "walk_rig"
@@ -148,7 +156,8 @@ def main() -> None:
                 results.append(run_set(recipe_path, map_dir, lossy, work / "loss", "sequence"))
                 results[-1]["recovery"] = recovery(results[-1], work / "loss", blank)
                 print_result(results[-1])
-    write_results(args.json, {"recipe": args.recipe, "frames": args.frames, "sets": results})
+    write_results(args.json, {"recipe": args.recipe, "frames": args.frames,
+                              "street": args.street, "step_m": args.step, "sets": results})
 
 
 if __name__ == "__main__":

@@ -39,7 +39,7 @@ from rlocs_core.execution.outputs import write_json
 from rlocs_core.io.sessions import SessionImage, read_session
 from rlocs_core.mapping import build_map
 from rlocs_core.registry.recipes import load_recipe
-from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
+from rlocs_core.synthetic import SMALL_STREET, generate_scene
 from rlocs_core.testing.hostile_images import many_scan_jpeg, png_of_size
 
 REPO = Path(__file__).resolve().parents[1]
@@ -58,9 +58,7 @@ def street_map(work: Path) -> tuple[Path, Path]:
     """The tests' synthetic street and its default-recipe map, made once in ``work``."""
     scene, map_dir = work / "scene", work / "map"
     if not (scene / "query_day").is_dir():
-        generate_scene(scene, SyntheticSceneConfig(seed=3, width=320, height=240,
-                                                   num_mapping=8, num_query_day=3,
-                                                   num_query_night=3))
+        generate_scene(scene, SMALL_STREET)
     if not map_dir.is_dir():
         build_map(load_recipe(REPO / "recipes" / "default.yaml"), scene / "mapping",
                   map_dir, None, show_progress=False)

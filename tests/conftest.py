@@ -182,28 +182,24 @@ def strecha_cache(request) -> Path:
     return built_once(request, "strecha-cache", "cache", Path.mkdir)
 
 
-SMALL_SCENE = {"seed": 3, "width": 320, "height": 240, "num_mapping": 8, "num_query_day": 3,
-               "num_query_night": 3}
-
-
 @pytest.fixture(scope="session")
 def small_scene(request) -> Path:
     """A small synthetic street, rendered once per test run."""
-    from rlocs_core.synthetic import SyntheticSceneConfig, generate_scene
+    from rlocs_core.synthetic import SMALL_STREET, generate_scene
 
     return built_once(request, "synthetic", "scene", lambda root: generate_scene(
-        root, SyntheticSceneConfig(**SMALL_SCENE)))
+        root, SMALL_STREET))
 
 
 @pytest.fixture(scope="session")
 def small_walk(request) -> Path:
     """``small_scene``'s street walked past its first leg's mapping images: 8 frames 0.5 m
     apart, by day, at night and seen by a two-camera rig (``synthetic.walk``)."""
-    from rlocs_core.synthetic import SyntheticSceneConfig
+    from rlocs_core.synthetic import SMALL_STREET
     from rlocs_core.synthetic.walk import WalkConfig, generate_walk
 
     return built_once(request, "walk", "walk", lambda root: generate_walk(
-        root, SyntheticSceneConfig(**SMALL_SCENE), WalkConfig(num_frames=8, step_m=0.5)))
+        root, SMALL_STREET, WalkConfig(num_frames=8, step_m=0.5)))
 
 
 @pytest.fixture(scope="session")

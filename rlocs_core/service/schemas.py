@@ -7,7 +7,7 @@ checks that the two stay equal.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -162,6 +162,9 @@ class LocalizeResponse(PoseFields):
     sequence: str | None = Field(
         None, description="with a `session`: the path the frame took, tracked (from the "
         "device's poses before), full or lost (tracking failed, then localized in full)")
+    rig: dict[str, Any] | None = Field(
+        None, description="always null: an upload is one image, not a rig frame "
+        "(docs/rigs.md)")
     prior: PriorRecord | None = Field(
         None, description="the upload's position prior and what it left to retrieval "
         "(docs/priors.md); null without one")

@@ -34,7 +34,7 @@ Modules: ``config`` (SyntheticSceneConfig), ``camera`` (PinholeCamera, Pose), ``
 night relighting), ``trajectory`` (camera paths), ``writer`` (kapture output), ``generate``.
 """
 
-from rlocs_core.synthetic.config import SyntheticSceneConfig
+from rlocs_core.synthetic.config import SMALL_STREET, SyntheticSceneConfig
 from rlocs_core.synthetic.generate import generate_scene
 
-__all__ = ["SyntheticSceneConfig", "generate_scene"]
+__all__ = ["SMALL_STREET", "SyntheticSceneConfig", "generate_scene"]

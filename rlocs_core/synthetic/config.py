@@ -45,3 +45,9 @@ class SyntheticSceneConfig(BaseModel):
             if isinstance(width, (int, float)) and not isinstance(width, bool):
                 return {**data, "focal_px": FOCAL_PER_WIDTH * width}
         return data
+
+
+# The small street of the test suite and the quick benchmarks: 320x240, 8 mapping images, 3
+# day and 3 night queries (a map in seconds on two cores).
+SMALL_STREET = SyntheticSceneConfig(seed=3, width=320, height=240, num_mapping=8,
+                                    num_query_day=3, num_query_night=3)
