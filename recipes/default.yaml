@@ -58,6 +58,12 @@ mapping:
 localization:
   retrieval_top_k: 3
   min_inliers: 12
+  # A pose whose confidence is below this is held back (failure low_confidence, the pose kept
+  # in the record under rejected_pose): chosen on the shipped confidence model's scene-out
+  # precision-recall curve, the lowest bar whose poses are right within (0.5 m, 5°) 99% of
+  # the time over 13 scenes of night, wide and fisheye lenses and low resolution (0.619;
+  # docs/night.md, "Confidence"). The model was fitted on SIFT's poses.
+  min_confidence: 0.62
   match_triangulated_only: true
   first_tier:
     min_agreeing_candidates: 2

@@ -16,5 +16,8 @@ local_feature:
 # The default's learned last step (ALIKED on a query SIFT could not localize) is off: this
 # recipe measures its own local feature alone (docs/night.md).
 localization:
+  # The shipped confidence model was fitted on SIFT's poses (default.yaml): a learned
+  # feature's inliers and noise are other, so its poses are not held back by that model's bar.
+  min_confidence: null
   escalation:
     learned: {enabled: false}

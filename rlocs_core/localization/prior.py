@@ -58,7 +58,7 @@ class PositionPrior:
         return np.flatnonzero(distances <= self.radius_m(settings))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PriorUse:
     """What a prior did to one query, as ``queries.json`` records it: the map images it left
     to retrieval (None: none was within its radius, so it was not used)."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -12,9 +12,6 @@ from rlocs_core.geometry import Camera, Pose
 from rlocs_core.io.intrinsics import GIVEN, QueryIntrinsics
 from rlocs_core.localization.covariance import PoseCovariance
 from rlocs_core.localization.prior import PriorUse
-
-if TYPE_CHECKING:  # rig.py localizes, so it imports these records
-    from rlocs_core.localization.rig import RigRecord
 
 
 class Failure(StrEnum):
@@ -176,6 +173,24 @@ class Iteration:
             "accepted": self.accepted,
             "seconds": self.seconds,
         }
+
+
+@dataclass(frozen=True, eq=False)
+class RigRecord:
+    """What a rig frame did for one camera's image (``localization/rig.py``), as
+    ``queries.json`` records it."""
+
+    rig: str
+    cameras: int
+    path: str
+    joint_inliers: int
+    own_inliers: int
+    rig_from_world: Pose | None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"rig": self.rig, "cameras": self.cameras, "path": self.path,
+                "joint_inliers": self.joint_inliers, "own_inliers": self.own_inliers,
+                "rig_from_world": pose_json(self.rig_from_world)}
 
 
 @dataclass(eq=False)

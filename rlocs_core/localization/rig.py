@@ -13,7 +13,6 @@ the rig composed with it. A camera that found no pose of its own gets the rig's,
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import pycolmap
@@ -23,29 +22,12 @@ from rlocs_core.geometry import Camera, Pose
 from rlocs_core.io.sessions import SessionImage
 from rlocs_core.localization.localizer import Localizer, from_file
 from rlocs_core.localization.prior import PositionPrior
-from rlocs_core.localization.records import QueryResult, pose_json
+from rlocs_core.localization.records import QueryResult, RigRecord
 
 OWN = "own"  # the camera's own pose was kept: the joint solve did not hold
 JOINT = "joint"
 TRACKED = "tracked"  # no pose alone; tracked from the rig's, then solved jointly
 FROM_RIG = "from_rig"  # no pose alone nor tracked: the rig's pose composed with its place
-
-
-@dataclass(frozen=True)
-class RigRecord:
-    """What the rig did for one camera's image, as ``queries.json`` records it."""
-
-    rig: str
-    cameras: int
-    path: str
-    joint_inliers: int
-    own_inliers: int
-    rig_from_world: Pose | None
-
-    def to_json(self) -> dict[str, Any]:
-        return {"rig": self.rig, "cameras": self.cameras, "path": self.path,
-                "joint_inliers": self.joint_inliers, "own_inliers": self.own_inliers,
-                "rig_from_world": pose_json(self.rig_from_world)}
 
 
 def rig_frames(images: list[SessionImage], rigs: dict[str, tuple[str, Pose]]
@@ -60,7 +42,7 @@ def rig_frames(images: list[SessionImage], rigs: dict[str, tuple[str, Pose]]
     return list(frames.values())
 
 
-@dataclass
+@dataclass(eq=False)
 class RigLocalizer:
     """A localizer's rig frames (``rigs``: ``read_rigs`` of the query session)."""
 
