@@ -93,8 +93,8 @@ def _actors(ray: ModuleType, count: int) -> list[Any]:
 def ray_map(task: Task[Item, Result], items: list[Item], workers: int,
             address: str | None) -> Iterator[tuple[int, Result]]:
     """(index, result) of every item as it finishes, on ``workers`` actors of one CPU each.
-    Stopped early (an error, Ctrl-C), the actors are killed: one may still be running an
-    item."""
+    Stopped early (an error, Ctrl-C), the actors held are killed: one may still be running
+    an item."""
     ray = connect(address, workers)
     actors = _actors(ray, min(workers, len(items)))
     shipped = ray.put(task)  # pickled once, not once per actor
@@ -110,8 +110,7 @@ def ray_map(task: Task[Item, Result], items: list[Item], workers: int,
             for actor in actors:
                 actor.release.remote()
         else:
-            _ACTORS.clear()
-            for actor in actors:
+            for actor in _ACTORS.pop(ray.get_runtime_context().get_job_id(), []):
                 ray.kill(actor)
 
 
