@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from rlocs_core.errors import RecipeError
+from rlocs_core.errors import InputError, RecipeError
 from rlocs_core.execution.executor import Executor
-from rlocs_core.execution.tasks import PluginBlueprint
+from rlocs_core.execution.tasks import PluginBlueprint, Task
 from rlocs_core.localization.session import (
     LTVL_RESULTS,
     QUERY_RECORDS,
@@ -120,3 +120,22 @@ def test_ray_gives_the_serial_map_and_results_bit_for_bit(local_ray, small_scene
             == [without_timings(r) for r in without_similarities(records[1])])
     similarities = [[c["similarity"] for r in rs for c in r["candidates"]] for rs in records]
     np.testing.assert_allclose(similarities[0], similarities[1], rtol=1e-6)
+
+
+class _Refusing(Task):
+    """Fails on the item it is told to, as a plugin refusing a bad image does."""
+
+    def __init__(self, bad: int) -> None:
+        self.bad = bad
+
+    def run(self, item: int) -> int:
+        if item == self.bad:
+            raise InputError(f"item {item} is refused")
+        return 2 * item
+
+
+def test_a_worker_s_error_is_raised_as_itself_and_the_next_run_starts_afresh(local_ray):
+    executor = Executor(2, False, "ray")
+    with pytest.raises(InputError, match="item 3 is refused"):
+        list(executor.map(_Refusing(3), list(range(6)), "items"))
+    assert list(executor.map(_Refusing(-1), list(range(6)), "items")) == [0, 2, 4, 6, 8, 10]
