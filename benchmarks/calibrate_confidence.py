@@ -29,8 +29,9 @@ written back as plain weights.
 Calibration is checked scene out: each pose is scored by a model fitted without its scene
 (``group``), then the poses are binned by confidence, with the share of right ones per bin
 and the expected calibration error, overall and per scene. The recipe's own poses, scored
-so, give the precision-recall curve; ``min_confidence`` is the lowest bar at which the poses
-kept are right within (0.5 m, 5°) at least ``--precision`` of the time. Then the model
+so, give the precision-recall curves; ``min_confidence`` is the lowest bar at which the first
+feature's poses kept are right within (0.5 m, 5°) at least ``--precision`` of the time, and
+``escalation.learned.min_confidence`` the same for the learned step's poses. Then the model
 fitted on every sample is written. The samples are written first, to ``--samples``, and
 ``--from-samples`` fits from such files without localizing again. The sites, maps and runs
 are kept in ``--workdir``: a collection cut short resumes where it stopped.
@@ -303,15 +304,40 @@ def print_reliability(title: str, table: dict[str, Any]) -> None:
               f"{row['mean_confidence']:>11.3f}{row['share_right']:>8.3f}")
 
 
+def learned_poses(samples: list[dict[str, Any]]) -> np.ndarray:
+    """Which samples are poses of the learned step (their own bar,
+    ``localization.escalation.learned.min_confidence``)."""
+    return np.array(["learned" in s["escalation"] for s in samples])
+
+
+def choose_bars(samples: list[dict[str, Any]], held_out: np.ndarray, num_queries: int,
+                precision: float) -> tuple[dict[str, float], dict[str, list]]:
+    """The recipe's bars, each from the scene-out curve of its own poses: ``min_confidence``
+    from the first feature's, ``learned`` from the learned step's; and the curves."""
+    own, learned = recipe_poses(samples), learned_poses(samples)
+    good = np.array([s["good"] for s in samples])
+    curves = {name: precision_recall(held_out[own & part], good[own & part], num_queries)
+              for name, part in (("min_confidence", ~learned), ("learned", learned))}
+    return {name: choose_bar(curve, precision) for name, curve in curves.items()}, curves
+
+
+def kept_at(samples: list[dict[str, Any]], held_out: np.ndarray,
+            bars: dict[str, float]) -> np.ndarray:
+    """The recipe's poses at its bars."""
+    learned = learned_poses(samples)
+    return recipe_poses(samples) & np.where(learned, held_out >= bars["learned"],
+                                            held_out >= bars["min_confidence"])
+
+
 def per_group(samples: list[dict[str, Any]], held_out: np.ndarray, queries: dict[str, int],
-              bar: float) -> list[dict[str, Any]]:
-    """Per scene: its calibration scene out, and the recipe's poses at the bar (its own
+              kept_all: np.ndarray) -> list[dict[str, Any]]:
+    """Per scene: its calibration scene out, and the recipe's poses at the bars (its own
     queries' and, against another place's map, its look-alikes')."""
     rows = []
     for group in sorted({s["group"] for s in samples}):
         mine = np.array([s["group"] == group for s in samples])
         own = mine & recipe_poses(samples)
-        kept = own & (held_out >= bar)
+        kept = own & kept_all
         good = np.array([s["good"] for s in samples])
         table = reliability(held_out[mine], np.array([s["right"] for s in samples])[mine])
         rows.append({"group": group, "poses": table["poses"], "wrong": table["wrong"],
@@ -322,8 +348,9 @@ def per_group(samples: list[dict[str, Any]], held_out: np.ndarray, queries: dict
     return rows
 
 
-def print_groups(rows: list[dict[str, Any]], bar: float) -> None:
-    print(f"\nper scene, scored scene out; the recipe's own poses at min_confidence {bar:.3f}")
+def print_groups(rows: list[dict[str, Any]], bars: dict[str, float]) -> None:
+    print(f"\nper scene, scored scene out; the recipe's own poses at min_confidence "
+          f"{bars['min_confidence']:.3f}, the learned step's at {bars['learned']:.3f}")
     print(f"{'scene':<28}{'poses':>6}{'wrong':>6}{'ECE':>7}{'queries':>8}{'returned':>9}"
           f"{'kept':>6}{'kept good':>10}{'max wrong conf':>15}")
     for r in rows:
@@ -393,17 +420,23 @@ def main() -> None:
     for title, table in tables.items():
         print_reliability(title, table)
     good = np.array([s["good"] for s in samples])
-    curve = precision_recall(held_out[own], good[own], sum(queries.values()))
-    bar = choose_bar(curve, args.precision)
-    groups = per_group(samples, held_out, queries, bar)
-    print_groups(groups, bar)
+    bars, curves = choose_bars(samples, held_out, sum(queries.values()), args.precision)
+    kept = kept_at(samples, held_out, bars)
+    groups = per_group(samples, held_out, queries, kept)
+    print_groups(groups, bars)
+    print(f"the recipe's poses at these bars: {int(kept.sum())} of {int(own.sum())} kept, "
+          f"{100 * good[kept].mean():.2f}% within {GOOD_WITHIN} (all returned: "
+          f"{100 * good[own].mean():.2f}%)")
     model = model_json(names, *fit(feature_matrix(samples, names), right), samples,
                        args.recipe)
     write_json(args.model, model)
-    print(f"\nwritten {args.model}; min_confidence for precision {args.precision}: {bar:.3f}")
+    print(f"\nwritten {args.model}; for precision {args.precision}: min_confidence "
+          f"{bars['min_confidence']:.3f}, escalation.learned.min_confidence "
+          f"{bars['learned']:.3f}")
     write_results(args.json, {
         "command": sys.argv, "model": model, "reliability": tables, "groups": groups,
-        "min_confidence": bar, "precision_recall": curve,
+        "min_confidence": bars["min_confidence"], "learned_min_confidence": bars["learned"],
+        "precision_recall": curves,
         "samples": [{**s, "held_out_confidence": float(c)}
                     for s, c in zip(samples, held_out, strict=True)]})
 

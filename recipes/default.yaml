@@ -60,10 +60,10 @@ localization:
   min_inliers: 12
   # A pose whose confidence is below this is held back (failure low_confidence, the pose kept
   # in the record under rejected_pose): chosen on the shipped confidence model's scene-out
-  # precision-recall curve, the lowest bar whose poses are right within (0.5 m, 5°) 99% of
-  # the time over 13 scenes of night, wide and fisheye lenses and low resolution (0.619;
-  # docs/night.md, "Confidence"). The model was fitted on SIFT's poses.
-  min_confidence: 0.62
+  # precision-recall curve of SIFT's poses, the lowest bar whose poses are right within
+  # (0.5 m, 5°) 99% of the time over 13 scenes of night, wide and fisheye lenses and low
+  # resolution (0.657; docs/night.md, "Confidence"). The learned step has its own bar below.
+  min_confidence: 0.66
   match_triangulated_only: true
   first_tier:
     min_agreeing_candidates: 2
@@ -119,6 +119,10 @@ localization:
       matcher:
         plugin: mnn
         params: {ratio_threshold: 0.8, mutual: true}
+      # The step's own bar, from the scene-out curve of its poses alone (0.201): ALIKED's
+      # right poses score lower than SIFT's (the pavilion's night-006, 1.2 cm off, scores
+      # 0.62), its one wrong pose of 43 scored 0.19.
+      min_confidence: 0.2
 
 observation_filters:
   - plugin: visibility_cone

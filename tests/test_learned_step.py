@@ -150,6 +150,11 @@ def test_the_learned_step_recipe_localizes_from_the_candidates_reached():
     assert learned.learned_step() is None
     assert load_recipe(DEFAULT_RECIPE, ["localization.escalation.enabled=false"]
                        ).learned_step() is None
+    # Its own bar, not the first feature's.
+    assert (recipe.localization.min_confidence, learned.localization.min_confidence) == (
+        0.66, 0.2)
+    assert load_recipe(DEFAULT_RECIPE, ["localization.escalation.learned.min_confidence=null"]
+                       ).learned_step().localization.min_confidence is None
 
 
 def test_recipes_of_a_learned_feature_measure_it_alone():

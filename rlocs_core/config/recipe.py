@@ -90,8 +90,9 @@ class Recipe(StrictModel):
         """The recipe of the map's learned part and of escalation's last step (docs/night.md),
         or None where the step is off: this recipe with the learned local feature and matcher,
         localizing from the candidates the earlier steps reached, its only escalation the
-        grow step (conditioning is the first feature's, and the step does not recurse), and
-        no first tier (it is given the first attempt's global descriptor)."""
+        grow step (conditioning is the first feature's, and the step does not recurse), no
+        first tier (it is given the first attempt's global descriptor), and the step's own
+        ``min_confidence``."""
         escalation = self.localization.escalation
         learned = escalation.learned
         if not (escalation.enabled and learned.enabled):
@@ -99,7 +100,7 @@ class Recipe(StrictModel):
         more = escalation.more_candidates
         top_k = max(self.localization.retrieval_top_k, more.top_k if more.enabled else 0)
         localization = self.localization.model_copy(update={
-            "retrieval_top_k": top_k,
+            "retrieval_top_k": top_k, "min_confidence": learned.min_confidence,
             "escalation": escalation.model_copy(update={
                 "conditioning": escalation.conditioning.model_copy(update={"enabled": False}),
                 "more_candidates": more.model_copy(update={"enabled": False}),

@@ -259,6 +259,10 @@ class LearnedStepSettings(StrictModel):
         "it too where its weights are installed, and without its part (saying so) where not")
     matcher: Component | None = Field(
         None, description="the matcher of the learned feature {plugin, params}")
+    min_confidence: float | None = Field(
+        None, ge=0.0, le=1.0, description="the step's own localization.min_confidence: its "
+        "poses' inliers and noise are the learned feature's, so the bar chosen on the first "
+        "feature's poses does not fit them (docs/night.md); null: none is held back")
 
     @model_validator(mode="after")
     def _both_components(self) -> LearnedStepSettings:
