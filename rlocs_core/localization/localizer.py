@@ -297,8 +297,9 @@ class Localizer:
 
     def _learned_attempt(self, first: QueryResult, state: QueryState) -> QueryResult:
         """The learned step: the query localized again on the map's learned part, with its
-        global descriptor; its result where it gives a pose, else the first attempt's. Either
-        way ``escalation`` records the step and ``seconds["learned"]`` its whole cost."""
+        global descriptor; its result where it gives a pose (or holds one back for
+        ``low_confidence``), else the first attempt's. Either way ``escalation`` records the
+        step and ``seconds["learned"]`` its whole cost."""
         descriptor = state.global_descriptor(self.components.global_descriptor)
         clock = time.perf_counter()
         prior = None if state.prior is None else state.prior.prior
@@ -306,7 +307,8 @@ class Localizer:
                                        state.image_path, prior)
         seconds = {**first.seconds, Step.LEARNED: time.perf_counter() - clock}
         steps = [*first.escalation, Step.LEARNED]
-        if second.cam_from_world is None:
+        # A pose the step found but held back (low_confidence) is kept for inspection.
+        if second.cam_from_world is None and second.rejected_pose is None:
             first.seconds, first.escalation = seconds, steps
             return first
         second.seconds, second.escalation = seconds, [*steps, *second.escalation]
