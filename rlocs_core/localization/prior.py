@@ -53,8 +53,7 @@ class PositionPrior:
 
     def near(self, scene_map: SceneMap, settings: PriorSettings) -> np.ndarray:
         """The indices of the map images whose camera centre is within the radius."""
-        centres = np.stack([image.cam_from_world.center for image in scene_map.images])
-        distances = np.linalg.norm(centres - self.position, axis=1)
+        distances = np.linalg.norm(scene_map.image_centres - self.position, axis=1)
         return np.flatnonzero(distances <= self.radius_m(settings))
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -86,6 +87,12 @@ class SceneMap:
     #: descriptors, with the learned local feature's keypoints, points and tracks; None
     #: for a map built without one.
     learned: SceneMap | None = None
+
+    @cached_property
+    def image_centres(self) -> np.ndarray:
+        """(N, 3) the mapping images' camera centres, in image order; computed once (a
+        position prior compares every query's with all of them)."""
+        return np.stack([image.cam_from_world.center for image in self.images])
 
     @property
     def has_semantics(self) -> bool:
