@@ -36,8 +36,8 @@ def rig_frames(images: list[SessionImage], rigs: dict[str, tuple[str, Pose]]
     other image alone; in the images' order of first appearance."""
     frames: dict[tuple[int, str] | int, list[SessionImage]] = {}
     for position, image in enumerate(images):
-        rig = rigs.get(image.key[1])
-        key = position if rig is None else (image.key[0], rig[0])
+        rig = image_rig(image, rigs)
+        key = position if rig is None else (image.key[0], rig)
         frames.setdefault(key, []).append(image)
     return list(frames.values())
 
@@ -125,6 +125,7 @@ class RigLocalizer:
 
 
 def image_rig(image: SessionImage, rigs: dict[str, tuple[str, Pose]]) -> str | None:
+    """The id of the rig ``image``'s camera belongs to; None for a camera of no rig."""
     rig = rigs.get(image.key[1])
     return None if rig is None else rig[0]
 
