@@ -71,8 +71,12 @@ def _check_contract(plugin: TorchLocalFeature) -> None:
 
 # --- each plugin with its real weights -------------------------------------------------------
 
+# The full R2D2 network keeps full resolution through every layer: one level of the contract's
+# 320 x 240 image costs it 3.8 s on one thread, the default's two levels 8 s (four extractions
+# per contract). It runs one level (min_size 320); the faster network runs the pyramid.
 @pytest.mark.parametrize("cls, params", [
-    (R2D2, {}), (R2D2, {"weights": "faster2d2_WASF_N16.pt"}), (Aliked, {}), (Disk, {}),
+    (R2D2, {"min_size": 320}), (R2D2, {"weights": "faster2d2_WASF_N16.pt"}), (Aliked, {}),
+    (Disk, {}),
 ], ids=["r2d2", "faster2d2", "aliked", "disk"])
 def test_plugin_meets_the_local_feature_contract(shared_weights, cls, params):
     plugin = cls(cls.Params(**params))

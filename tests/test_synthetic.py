@@ -491,7 +491,9 @@ def test_generated_layout_loads_with_kapture(small_dataset):
 def test_same_seed_gives_identical_files_and_another_seed_does_not(small_dataset, tmp_path):
     again = generate_scene(tmp_path / "again", SMALL)
     assert _files(again) == _files(small_dataset)
-    other = generate_scene(tmp_path / "other", SMALL.model_copy(update={"seed": 1}))
+    # another seed's first mapping image is enough: its queries are not rendered
+    other = generate_scene(tmp_path / "other", SMALL.model_copy(
+        update={"seed": 1, "num_query_day": 0, "num_query_night": 0}))
     name = "mapping/sensors/records_data/map_0000.png"
     assert (other / name).read_bytes() != (small_dataset / name).read_bytes()
     assert not np.array_equal(cv2.imread(str(other / name)), cv2.imread(str(small_dataset / name)))
