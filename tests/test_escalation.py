@@ -9,12 +9,13 @@ import pytest
 
 from rlocs_core.config.settings import ConditioningSettings
 from rlocs_core.errors import InputError
-from rlocs_core.geometry import Camera
+from rlocs_core.geometry import Camera, Pose
 from rlocs_core.io.images import read_image
 from rlocs_core.io.sessions import read_session
 from rlocs_core.localization import Localizer
 from rlocs_core.localization.conditioning import needs_conditioning, query_statistics
 from rlocs_core.localization.escalation import conditioned_feature
+from rlocs_core.localization.records import Candidate, Correspondences, PoseFit, Uncertainty
 from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.recipes import load_recipe
 from tests.conftest import DEFAULT_RECIPE, REPO
@@ -119,3 +120,56 @@ def test_queries_json_records_each_step_a_failing_query_took(small_scene, small_
     assert not record["localized"]
     assert len(record["candidates"]) == len(localizer.map.images)  # 8 < top_k 10
     assert record["seconds"]["more_candidates"] > 0.0
+
+
+class _Basins:
+    """A refiner whose guided matching converges, from any pose, to the nearest of given
+    poses with its inliers: the growth logic under test sees only what guided matching
+    returns, and the poses of a real map that converge apart are a matter of scene luck."""
+
+    def __init__(self, basins: list[tuple[Pose, int]]):
+        self.basins = basins
+
+    def guided_fit(self, query, pose, index):
+        target, inliers = min(self.basins,
+                              key=lambda basin: np.linalg.norm(basin[0].center - pose.center))
+        return _fit(target, inliers)
+
+    def uncertainty(self, query, fit):
+        return Uncertainty(0.01, 0.1, 0.0, 24)
+
+
+class _Query:
+    """The query as growth passes it on: seen through the fit's camera, here none."""
+
+    def with_camera(self, camera):
+        return self
+
+
+def _fit(pose: Pose, inliers: int) -> PoseFit:
+    correspondences = Correspondences(np.arange(inliers), np.arange(inliers))
+    return PoseFit(pose, correspondences, np.ones(inliers, bool))
+
+
+def _seed(name: str, pose: Pose, inliers: int) -> Candidate:
+    return Candidate(name, 0, 1.0, fit=_fit(pose, inliers))
+
+
+@pytest.mark.parametrize(("rival_at_m", "rival_inliers", "rival_seeds", "grown"), [
+    (4.9, 80, 2, False),  # a rival converges 4.9 m away: ambiguous, no pose
+    (0.2, 80, 2, True),  # the rival converges where the first did
+    (4.9, 8, 2, True),  # the rival does not reach min_inliers: no evidence against
+    (4.9, 80, 0, True),  # rivals off
+])
+def test_a_grown_pose_with_a_rival_seed_converging_elsewhere_is_refused(
+        small_map, rival_at_m, rival_inliers, rival_seeds, grown):
+    recipe = load_recipe(DEFAULT_RECIPE,
+                         [f"localization.escalation.grow.rival_seeds={rival_seeds}"])
+    escalation = Localizer(load_map(small_map), recipe).escalation
+    first = Pose.from_quaternion(np.array([1.0, 0, 0, 0]), np.zeros(3))
+    rival = Pose.from_quaternion(np.array([1.0, 0, 0, 0]), np.array([rival_at_m, 0, 0]))
+    escalation.refiner = _Basins([(first, 90), (rival, rival_inliers)])
+    seeds = [_seed("a.png", first, 9), _seed("b.png", rival, 7)]
+    fit = escalation._grow(_Query(), seeds)
+    assert (fit is not None) == grown
+    assert fit is None or fit.cam_from_world is first

@@ -247,6 +247,10 @@ class GrowSettings(StrictModel):
         "most this")
     max_rotation_deg: PositiveFloat = Field(
         0.5, description="and its Monte-Carlo rotation spread at most this")
+    rival_seeds: NonNegativeInt = Field(
+        2, description="the next seeds (by inliers) grown too: where one converges with "
+        "min_inliers further from the first than the coarse clustering joins, the query is "
+        "ambiguous and no pose is grown (0: the first seed alone)")
 
 
 class LearnedStepSettings(StrictModel):

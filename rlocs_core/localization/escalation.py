@@ -23,6 +23,7 @@ from rlocs_core.errors import InputError, PluginError
 from rlocs_core.execution.substeps import StageClock
 from rlocs_core.interfaces import LocalFeature
 from rlocs_core.localization.candidates import CandidateMatcher, Retriever
+from rlocs_core.localization.clustering import pose_distances
 from rlocs_core.localization.coarse import CoarseOutcome, coarse_pose
 from rlocs_core.localization.conditioning import needs_conditioning, query_statistics
 from rlocs_core.localization.query import Query
@@ -146,24 +147,45 @@ class Escalation:
         return candidates + new
 
     def _grow(self, query: Query, candidates: list[Candidate]) -> PoseFit | None:
-        """Guided matching from the best candidate's pose while its inliers grow; the pose
-        is kept only with ``min_inliers`` inliers and a spread within the thresholds."""
+        """The best seed's pose grown by guided matching, kept only where it converges with
+        ``min_inliers`` inliers and a spread within the thresholds, and where no other seed
+        (up to ``rival_seeds`` of them) converges with ``min_inliers`` elsewhere: a grown
+        pose stays where its seed was (the growth adds inliers, it does not move the pose),
+        so two seeds that converge apart say the query is ambiguous."""
         settings = self.settings.grow
-        seeds = [c for c in candidates if c.num_inliers >= settings.min_seed_inliers]
+        seeds = sorted((c for c in candidates if c.num_inliers >= settings.min_seed_inliers),
+                       key=lambda c: -c.num_inliers)
         if not seeds:
             return None
-        fit = max(seeds, key=lambda c: c.num_inliers).fit
-        for index in range(1, settings.max_iterations + 1):
+        grown = self._converged(query, seeds[0].fit)
+        if grown is None or not self._tight(query, grown):
+            return None
+        for rival in seeds[1:1 + settings.rival_seeds]:
+            other = self._converged(query, rival.fit)
+            if other is not None and self._apart(grown, other):
+                return None
+        return grown
+
+    def _converged(self, query: Query, fit: PoseFit) -> PoseFit | None:
+        """Guided matching from ``fit`` while its inliers grow: the pose where it stops, if it
+        has ``min_inliers`` inliers."""
+        for index in range(1, self.settings.grow.max_iterations + 1):
             grown = self.refiner.guided_fit(query.with_camera(fit.camera), fit.cam_from_world,
                                             index)
             if grown is None or grown.num_inliers <= fit.num_inliers:
                 break
             fit = grown
-        if fit.num_inliers < self.localization.min_inliers:
-            return None
-        spread = self.refiner.uncertainty(query, fit)
-        if spread.position_m > settings.max_position_m or \
-                spread.rotation_deg > settings.max_rotation_deg:
-            return None
-        return fit
+        return fit if fit.num_inliers >= self.localization.min_inliers else None
 
+    def _tight(self, query: Query, fit: PoseFit) -> bool:
+        """Whether the pose's Monte-Carlo spread is within the step's thresholds."""
+        settings, spread = self.settings.grow, self.refiner.uncertainty(query, fit)
+        return (spread.position_m <= settings.max_position_m
+                and spread.rotation_deg <= settings.max_rotation_deg)
+
+    def _apart(self, first: PoseFit, second: PoseFit) -> bool:
+        """Whether two poses are further apart than the coarse stage's clustering joins."""
+        clustering = self.localization.coarse.clustering
+        distance = pose_distances([first.cam_from_world, second.cam_from_world],
+                                  clustering.position_scale_m, clustering.rotation_scale_deg)
+        return bool(distance[0, 1] > clustering.eps)
