@@ -118,6 +118,8 @@ class RigLocalizer:
                 path = (JOINT if own_inliers else TRACKED if result.localized else FROM_RIG)
                 result.cam_from_world = self._cam_from_rig(image).compose(rig_from_world)
                 result.failure, result.confidence = None, result.confidence or confidence
+                # a pose this camera held back alone is not the record's pose any more
+                result.rejected_pose = None
             else:
                 path = OWN
             result.rig = RigRecord(self.rigs[image.key[1]][0], len(images), path,
