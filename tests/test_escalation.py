@@ -156,7 +156,8 @@ def _seed(name: str, pose: Pose, inliers: int) -> Candidate:
 
 
 @pytest.mark.parametrize(("rival_at_m", "rival_inliers", "rival_seeds", "grown"), [
-    (4.9, 80, 2, False),  # a rival converges 4.9 m away: ambiguous, no pose
+    (4.9, 80, 2, False),  # a rival converges 4.9 m away with 80 of 90 inliers: ambiguous
+    (4.9, 40, 2, True),  # with 40, under rival_ratio (0.8) of 90: the first pose stands
     (0.2, 80, 2, True),  # the rival converges where the first did
     (4.9, 8, 2, True),  # the rival does not reach min_inliers: no evidence against
     (4.9, 80, 0, True),  # rivals off

@@ -251,6 +251,10 @@ class GrowSettings(StrictModel):
         2, description="the next seeds (by inliers) grown too: where one converges with "
         "min_inliers further from the first than the coarse clustering joins, the query is "
         "ambiguous and no pose is grown (0: the first seed alone)")
+    rival_ratio: float = Field(
+        0.8, gt=0.0, le=1.0, description="a rival counts only with at least this share of the "
+        "first grown pose's inliers: a ratio test between the two poses, as between two "
+        "nearest descriptors")
 
 
 class LearnedStepSettings(StrictModel):

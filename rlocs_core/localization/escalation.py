@@ -149,7 +149,8 @@ class Escalation:
     def _grow(self, query: Query, candidates: list[Candidate]) -> PoseFit | None:
         """The best seed's pose grown by guided matching, kept only where it converges with
         ``min_inliers`` inliers and a spread within the thresholds, and where no other seed
-        (up to ``rival_seeds`` of them) converges with ``min_inliers`` elsewhere: a grown
+        (up to ``rival_seeds`` of them) converges elsewhere with ``min_inliers`` and at least
+        ``rival_ratio`` of its inliers: a grown
         pose stays where its seed was (the growth adds inliers, it does not move the pose),
         so two seeds that converge apart say the query is ambiguous."""
         settings = self.settings.grow
@@ -162,7 +163,8 @@ class Escalation:
             return None
         for rival in seeds[1:1 + settings.rival_seeds]:
             other = self._converged(query, rival.fit)
-            if other is not None and self._apart(grown, other):
+            if (other is not None and other.num_inliers >= settings.rival_ratio * grown.num_inliers
+                    and self._apart(grown, other)):
                 return None
         return grown
 
