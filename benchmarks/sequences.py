@@ -5,7 +5,8 @@ in path order (midday, sunset, night, against the midday mapping session's map; 
 gives every frame a sensor of its own, so the whole session is one sequence).
 
 Per set and mode it prints recall and precision within (0.25 m, 2°), the frames localized,
-seconds per frame and the share of frames tracked; for the rig, each camera's recall and
+seconds per frame and the share of frames tracked, and what the tracked frames cost against
+the same frames localized one by one in the same run; for the rig, each camera's recall and
 median error, its frames localized jointly (``localization.rig``, the default) and each
 camera alone (mode ``alone``). A
 forced loss: the day walk again with its middle frame blanked (the lens covered), and how
@@ -123,12 +124,30 @@ def recovery(result: dict, out: Path, blank: str) -> int:
     return after.index("tracked") + 1 if "tracked" in after else -1
 
 
+def tracked_cost(frames_out: Path, sequence_out: Path) -> dict[str, float] | None:
+    """The seconds of the frames a sequence tracked, against the same frames localized one
+    by one in the same run (each record's own ``total``): the done-when's cost ratio."""
+    by_name = [{record["name"]: record for record in json.loads((out / QUERY_RECORDS).read_text())}
+               for out in (frames_out, sequence_out)]
+    tracked = [name for name, record in by_name[1].items() if record.get("sequence") == "tracked"]
+    if not tracked:
+        return None
+    alone, as_tracked = (float(np.mean([records[name]["seconds"]["total"] for name in tracked]))
+                         for records in by_name)
+    return {"frames": len(tracked), "alone_s": alone, "tracked_s": as_tracked,
+            "ratio": as_tracked / alone}
+
+
 def print_result(result: dict) -> None:
     print(f"{result['set']:18s} {result['mode']:8s} {result['localized']:3d}/{result['frames']:<3d}"
           f" recall {result['recall']:5.1f}  precision {result['precision']:5.1f}"
           f"  {result['seconds_per_frame']:.3f} s/frame  tracked {result['tracked']:5.1f}%"
           + (f"  tracked again after {result['recovery']} frame(s)" if "recovery" in result
              else ""))
+    if result.get("tracked_cost"):
+        cost = result["tracked_cost"]
+        print(f"{'':18s} {'cost':8s} its {cost['frames']} tracked frames {cost['tracked_s']:.3f} s"
+              f" each, {cost['alone_s']:.3f} s frame by frame ({100 * cost['ratio']:.0f} %)")
     for camera, part in result.get("per_camera", {}).items():
         print(f"{'':18s} {camera:8s} {part['localized']:3d}/{part['frames']:<3d}"
               f" recall {part['recall']:5.1f}  precision {part['precision']:5.1f}"
@@ -148,8 +167,11 @@ def main() -> None:
             for query in queries:
                 for mode in ("frames", "sequence") + (("alone",) if query.label == "walk_rig"
                                                       else ()):
-                    results.append(run_set(recipe_path, map_dir, query, work / f"{query.label}"
-                                           f"-{mode}", mode))
+                    out = work / f"{query.label}-{mode}"
+                    results.append(run_set(recipe_path, map_dir, query, out, mode))
+                    if mode == "sequence":
+                        results[-1]["tracked_cost"] = tracked_cost(
+                            work / f"{query.label}-frames", out)
                     print_result(results[-1])
             if name == "walk":
                 lossy, blank = with_blank_frame(queries[0], work / "walk_day_loss")
