@@ -150,9 +150,9 @@ class Escalation:
         """The best seed's pose grown by guided matching, kept only where it converges with
         ``min_inliers`` inliers and a spread within the thresholds, and where no other seed
         (up to ``rival_seeds`` of them) converges elsewhere with ``min_inliers`` and at least
-        ``rival_ratio`` of its inliers: a grown
-        pose stays where its seed was (the growth adds inliers, it does not move the pose),
-        so two seeds that converge apart say the query is ambiguous."""
+        ``rival_ratio`` of its inliers. A grown pose stays near its seed (the growth gathers
+        inliers around it, it does not correct it), so two seeds that converge apart say
+        the query is ambiguous."""
         settings = self.settings.grow
         seeds = sorted((c for c in candidates if c.num_inliers >= settings.min_seed_inliers),
                        key=lambda c: -c.num_inliers)
