@@ -15,7 +15,13 @@ from rlocs_core.io.sessions import read_session
 from rlocs_core.localization import Localizer
 from rlocs_core.localization.conditioning import needs_conditioning, query_statistics
 from rlocs_core.localization.escalation import conditioned_feature
-from rlocs_core.localization.records import Candidate, Correspondences, PoseFit, Uncertainty
+from rlocs_core.localization.records import (
+    Candidate,
+    Correspondences,
+    Failure,
+    PoseFit,
+    Uncertainty,
+)
 from rlocs_core.maps.storage import load_map
 from rlocs_core.registry.recipes import load_recipe
 from tests.conftest import DEFAULT_RECIPE, REPO
@@ -172,5 +178,7 @@ def test_a_grown_pose_with_a_rival_seed_converging_elsewhere_is_refused(
     escalation.refiner = _Basins([(first, 90), (rival, rival_inliers)])
     seeds = [_seed("a.png", first, 9), _seed("b.png", rival, 7)]
     fit = escalation._grow(_Query(), seeds)
-    assert (fit is not None) == grown
-    assert fit is None or fit.cam_from_world is first
+    if grown:
+        assert isinstance(fit, PoseFit) and fit.cam_from_world is first
+    else:
+        assert fit is Failure.AMBIGUOUS

@@ -131,9 +131,11 @@ class Escalation:
         if coarse.fit is None and self.settings.grow.enabled:
             with clock.stage(Step.GROWN):
                 grown = self._grow(query, candidates)
-            if grown is not None:
+            if isinstance(grown, PoseFit):
                 steps.append(Step.GROWN)
                 coarse = CoarseOutcome(grown, None, None, coarse.reranked)
+            elif grown is not None:
+                coarse = CoarseOutcome(None, grown, coarse.winning_cluster, coarse.reranked)
         return candidates, coarse, steps
 
     def _more(self, query: Query, descriptor: np.ndarray,
@@ -146,13 +148,13 @@ class Escalation:
         self.candidate_matcher.match_all(query, new, self.components.observation_filters)
         return candidates + new
 
-    def _grow(self, query: Query, candidates: list[Candidate]) -> PoseFit | None:
+    def _grow(self, query: Query, candidates: list[Candidate]) -> PoseFit | Failure | None:
         """The best seed's pose grown by guided matching, kept only where it converges with
         ``min_inliers`` inliers and a spread within the thresholds, and where no other seed
         (up to ``rival_seeds`` of them) converges elsewhere with ``min_inliers`` and at least
         ``rival_ratio`` of its inliers. A grown pose stays near its seed (the growth gathers
         inliers around it, it does not correct it), so two seeds that converge apart say
-        the query is ambiguous."""
+        the query is ambiguous: ``Failure.AMBIGUOUS``. None: no pose grown."""
         settings = self.settings.grow
         seeds = sorted((c for c in candidates if c.num_inliers >= settings.min_seed_inliers),
                        key=lambda c: -c.num_inliers)
@@ -165,7 +167,7 @@ class Escalation:
             other = self._converged(query, rival.fit)
             if (other is not None and other.num_inliers >= settings.rival_ratio * grown.num_inliers
                     and self._apart(grown, other)):
-                return None
+                return Failure.AMBIGUOUS
         return grown
 
     def _converged(self, query: Query, fit: PoseFit) -> PoseFit | None:

@@ -21,7 +21,8 @@ class Failure(StrEnum):
     ``all_candidates_noise``, DBSCAN clustered none; ``no_pose``, the final PnP failed;
     ``too_few_inliers``, the pose has fewer than ``min_inliers``; ``low_confidence``, its
     confidence is below ``localization.min_confidence`` (the record keeps the pose as
-    ``rejected_pose``)."""
+    ``rejected_pose``); ``ambiguous``, the escalation's grow step found two seeds that
+    converge apart (``escalation.grow.rival_seeds``)."""
 
     NO_MATCHES = "no_matches"
     NO_CANDIDATE_POSE = "no_candidate_pose"
@@ -29,6 +30,7 @@ class Failure(StrEnum):
     NO_POSE = "no_pose"
     TOO_FEW_INLIERS = "too_few_inliers"
     LOW_CONFIDENCE = "low_confidence"
+    AMBIGUOUS = "ambiguous"
 
 
 @dataclass(frozen=True, eq=False)
