@@ -23,7 +23,6 @@ minutes.
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import tempfile
 from pathlib import Path
@@ -34,7 +33,6 @@ from bench_common import REPO, QuerySet, build_scene_map, localize_with, write_r
 
 from rlocs_core.evaluation.recall import Evaluation
 from rlocs_core.io.sessions import read_session
-from rlocs_core.localization.session import QUERY_RECORDS
 from rlocs_core.registry.recipes import load_recipe
 from rlocs_core.synthetic import SMALL_STREET, SyntheticSceneConfig, generate_scene
 from rlocs_core.synthetic.walk import WalkConfig, generate_walk
@@ -98,7 +96,9 @@ def run_set(recipe_path: Path, map_dir: Path, query: QuerySet, out: Path, mode: 
     paths = [record.get("sequence") for record in run.records]
     result = {"set": query.label, "mode": mode, **scores(run.evaluation),
               "seconds_per_frame": run.seconds_per_query,
-              "tracked": 100.0 * paths.count("tracked") / len(paths), "paths": paths}
+              "tracked": 100.0 * paths.count("tracked") / len(paths), "paths": paths,
+              "names": [record["name"] for record in run.records],
+              "frame_seconds": [record["seconds"]["total"] for record in run.records]}
     if query.label == "walk_rig":
         names = [q.name for q in run.evaluation.per_query]
         result["per_camera"] = {
@@ -117,23 +117,22 @@ def with_blank_frame(query: QuerySet, out: Path) -> tuple[QuerySet, str]:
     return QuerySet(query.label + "-loss", out, query.ground_truth), middle.name
 
 
-def recovery(result: dict, out: Path, blank: str) -> int:
+def recovery(result: dict, blank: str) -> int:
     """Frames after the blank one until one is tracked again."""
-    names = [record["name"] for record in json.loads((out / QUERY_RECORDS).read_text())]
-    after = result["paths"][names.index(blank) + 1:]
+    after = result["paths"][result["names"].index(blank) + 1:]
     return after.index("tracked") + 1 if "tracked" in after else -1
 
 
-def tracked_cost(frames_out: Path, sequence_out: Path) -> dict[str, float] | None:
+def tracked_cost(frames: dict, sequence: dict) -> dict[str, float] | None:
     """The seconds of the frames a sequence tracked, against the same frames localized one
     by one in the same run (each record's own ``total``): the done-when's cost ratio."""
-    by_name = [{record["name"]: record for record in json.loads((out / QUERY_RECORDS).read_text())}
-               for out in (frames_out, sequence_out)]
-    tracked = [name for name, record in by_name[1].items() if record.get("sequence") == "tracked"]
+    tracked = [name for name, path in zip(sequence["names"], sequence["paths"], strict=True)
+               if path == "tracked"]
     if not tracked:
         return None
-    alone, as_tracked = (float(np.mean([records[name]["seconds"]["total"] for name in tracked]))
-                         for records in by_name)
+    alone, as_tracked = (float(np.mean([seconds[name] for name in tracked]))
+                         for seconds in (dict(zip(run["names"], run["frame_seconds"], strict=True))
+                                         for run in (frames, sequence)))
     return {"frames": len(tracked), "alone_s": alone, "tracked_s": as_tracked,
             "ratio": as_tracked / alone}
 
@@ -167,16 +166,15 @@ def main() -> None:
             for query in queries:
                 for mode in ("frames", "sequence") + (("alone",) if query.label == "walk_rig"
                                                       else ()):
-                    out = work / f"{query.label}-{mode}"
-                    results.append(run_set(recipe_path, map_dir, query, out, mode))
+                    results.append(run_set(recipe_path, map_dir, query, work / f"{query.label}"
+                                           f"-{mode}", mode))
                     if mode == "sequence":
-                        results[-1]["tracked_cost"] = tracked_cost(
-                            work / f"{query.label}-frames", out)
+                        results[-1]["tracked_cost"] = tracked_cost(results[-2], results[-1])
                     print_result(results[-1])
             if name == "walk":
                 lossy, blank = with_blank_frame(queries[0], work / "walk_day_loss")
                 results.append(run_set(recipe_path, map_dir, lossy, work / "loss", "sequence"))
-                results[-1]["recovery"] = recovery(results[-1], work / "loss", blank)
+                results[-1]["recovery"] = recovery(results[-1], blank)
                 print_result(results[-1])
     write_results(args.json, {"recipe": args.recipe, "frames": args.frames,
                               "street": args.street, "step_m": args.step, "sets": results})
