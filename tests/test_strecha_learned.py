@@ -6,17 +6,15 @@ extracted, cached, matched, triangulated, localized), not how well the recipes d
 ``benchmarks/local_features.py`` measures the recipes as shipped, clean and night-like
 (docs/benchmarks.md). Each recipe differs from the default only in its local feature and
 matcher; on this test's 2 CPU cores each runs on smaller inputs than the recipe asks
-(``CPU_OVERRIDES``): R2D2 with naver's faster checkpoint at one 384-px scale (the recipe's
-pyramid is six levels), ALIKED at 640 px with 384 keypoints (LightGlue's cost grows with
-them), DISK at 384 px with 1024, and DenseVLAD's codebook fitted on 20,000 descriptors
-(default 200,000; retrieval among 6-8 mapping images does not need more). Measured on
-fountain-P11: 1.3-2.1x less CPU per run than at 640 px with the recipes' keypoints
-(docs/benchmarks.md, "Test suite"), every query still within (0.25 m, 2°) on every
-scene. On 2026-12-25 DISK went from 512 px and 2048 keypoints to 384 and 1024 (entry-P10's
-run 39 s to 26 s, its worst query 3.8 cm off) and ALIKED from 512 keypoints to 384
-(ALIKED + LightGlue on fountain-P11 39 s to 32 s, its worst query 4 mm off); R2D2 from
-512 px to 384 (the R2D2 and hybrid runs 62 s to 48 s together, every query still within
-(0.25 m, 2°)).
+(``CPU_OVERRIDES``): R2D2 with naver's faster checkpoint at one 384-px scale and its 2,000
+best keypoints (the recipe: a six-level pyramid, 5,000), ALIKED at 480 px with 384 keypoints,
+DISK at 320 px with 1,024, the hybrid's SIFT at 768 px as the default's (the recipe: full
+size), LightGlue with kornia's adaptive depth and width (off in the recipe, which must not
+depend on the device) and DenseVLAD's codebook fitted on 20,000 descriptors (default 200,000;
+retrieval among 6-8 mapping images does not need more). Measured one run at a time on
+2026-12-25, each query still within (0.25 m, 2°): ALIKED + LightGlue on fountain-P11 38.9 s
+-> 25.3 s (LightGlue's matching was 10.5 s of the map build at 640 px), DISK on entry-P10
+38.7 s -> 24.5 s (median 4 cm), the hybrid on entry-P10 27.9 s -> 22.4 s (median 6 mm).
 Each recipe runs on one scene (``SCENE_OF``), every scene by at least one recipe:
 the path under test is the same on all three, and ``test_strecha.py`` runs the default
 recipe on each (the 15 runs of three scenes each took over half the suite).
@@ -38,14 +36,16 @@ from .conftest import REPO, SHARED, strecha_scene
 R2D2_CPU = ["weights=faster2d2_WASF_N16.pt", "max_size=384", "min_size=384"]
 # Retrieval is DenseVLAD's in every recipe here; its k-means was a third of a run's time.
 RETRIEVAL_CPU = ["global_descriptor.params.max_fit_descriptors=20000"]
-ALIKED_CPU = ["local_feature.params.max_size=640", "local_feature.params.max_keypoints=384"]
+ALIKED_CPU = ["local_feature.params.max_size=480", "local_feature.params.max_keypoints=384"]
 CPU_OVERRIDES = {
     "r2d2": [f"local_feature.params.{value}" for value in R2D2_CPU],
     "aliked": ALIKED_CPU,
-    "aliked-lightglue": ALIKED_CPU,
-    "disk": ["local_feature.params.max_size=384", "local_feature.params.max_keypoints=1024"],
-    "hybrid-r2d2-sift": [f"local_feature.params.features.0.params.{value}"
-                         for value in R2D2_CPU],
+    "aliked-lightglue": [*ALIKED_CPU, "matcher.params.depth_confidence=0.95",
+                         "matcher.params.width_confidence=0.99"],
+    "disk": ["local_feature.params.max_size=320", "local_feature.params.max_keypoints=1024"],
+    "hybrid-r2d2-sift": [*(f"local_feature.params.features.0.params.{value}"
+                           for value in [*R2D2_CPU, "top_k=2000"]),
+                         "local_feature.params.features.1.params.max_size=768"],
 }
 
 SCENE_OF = {"r2d2": "Herz-Jesus-P8", "aliked": "fountain-P11", "aliked-lightglue": "fountain-P11",

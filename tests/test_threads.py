@@ -147,10 +147,11 @@ def test_items_running_when_another_fails_are_reported_before_the_error():
     started = threading.Barrier(2)
 
     def work(item: int) -> int:
-        if item == 0:
-            started.wait(timeout=10)
-            raise ValueError("item 0 failed")
+        if item > 1:  # taken up only once item 0 or 1 is done: no partner at the barrier
+            return item * 10
         started.wait(timeout=10)
+        if item == 0:
+            raise ValueError("item 0 failed")
         time.sleep(0.2)  # still running when item 0 fails
         return item * 10
 
