@@ -18,6 +18,7 @@ from rlocs_core.localization import Localizer
 from rlocs_core.localization.confidence import (
     FEATURE_FUNCTIONS,
     SHIPPED_MODEL,
+    TRACKED_MODEL,
     ConfidenceModel,
     confidence_features,
     pose_evidence,
@@ -126,3 +127,22 @@ def test_queries_of_another_place_get_no_pose(map_fixture, scenes, request, tmp_
             records = json.loads((out / "queries.json").read_text())
             assert records and not any(r["localized"] for r in records), (name, label, [
                 (r["name"], r["escalation"], r["num_inliers"]) for r in records])
+
+
+def test_the_tracked_model_scores_a_pose_without_a_spread():
+    """The shipped tracked model: the shipped model's samples fitted without the Monte-Carlo
+    spread, so that a tracked frame need not solve its sub-poses."""
+    shipped, tracked = ConfidenceModel.load(), ConfidenceModel.load(TRACKED_MODEL)
+    assert set(tracked.features) == set(shipped.features) - {
+        "log_relative_position_spread", "log_rotation_spread_deg"}
+    assert tracked.fitted_on["poses"] == shipped.fitted_on["poses"]
+    evidence = {"num_inliers": 80, "num_correspondences": 100, "uncertainty": None,
+                "covariance": {"position_std_m": 0.01, "rotation_std_deg": 0.1,
+                               "pixel_sigma_px": 0.8, "reprojection_rms_px": 1.0,
+                               "median_depth_m": 10.0, "depth_ratio": 2.0,
+                               "image_coverage": 0.5}}
+    assert shipped.of(evidence) is None  # it needs the spread
+    confident = tracked.of(evidence)
+    assert 0.0 < confident < 1.0
+    weak = tracked.of({**evidence, "num_inliers": 15, "num_correspondences": 60})
+    assert weak < confident

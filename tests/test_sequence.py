@@ -64,6 +64,18 @@ def test_frames_are_tracked_between_full_localizations(small_walk, localizer):
         assert rotation_error_deg(result.cam_from_world, truth[image.key]) < 0.5
     tracked = [r for r in results if r.sequence == TRACKED]
     assert all("retrieval" not in r.seconds and r.candidates == [] for r in tracked)
+    # trusted without Module IV's Monte-Carlo spread, by the model fitted without it
+    assert all(r.uncertainty is None and r.refinement == [] for r in tracked)
+
+
+def test_a_tracked_frame_refined_as_any_query_has_its_spread(small_walk, localizer):
+    images, truth = frames_of(small_walk)
+    sequence = SequenceLocalizer(localizer, SequenceSettings(enabled=True,
+                                                             refine_tracked=True))
+    results = [sequence.localize_file(image) for image in images[:3]]
+    assert [r.sequence for r in results] == [FULL, FULL, TRACKED]
+    assert results[2].uncertainty is not None and results[2].refinement
+    assert position_error(results[2].cam_from_world, truth[images[2].key]) < 0.05
 
 
 def test_a_lost_frame_is_localized_in_full_and_tracking_resumes(small_walk, localizer):
@@ -113,7 +125,8 @@ class ScriptedLocalizer:
     def localize(self, name, pixels, camera, image_path=None, prior=None) -> QueryResult:
         return self._result(name, Pose(np.eye(3), np.zeros(3)), self.full_inliers)
 
-    def track(self, name, pixels, camera, prediction, image_path=None, radius_px=None):
+    def track(self, name, pixels, camera, prediction, image_path=None, radius_px=None,
+              refine=False):
         return self._result(name, prediction, self.tracked_inliers)
 
 

@@ -342,6 +342,10 @@ class SequenceSettings(StrictModel):
         32.0, gt=0.0, le=10_000.0, description="the guided search's radius around the "
         "projections from the prediction, in the tracking pass (the refinement passes after "
         "it use localization.refinement.search_radius_px)")
+    refine_tracked: bool = Field(
+        False, description="refine a tracked pose as any query's, Module IV's Monte-Carlo "
+        "spread included; false: the tracking pass's pose, trusted by confidence_model, "
+        "which needs no spread (the spread was two thirds of a tracked frame's time)")
 
 
 class PriorSettings(StrictModel):
@@ -384,6 +388,10 @@ class LocalizationSettings(StrictModel):
     confidence_model: Path | None = Field(
         None, description="the per-query confidence model (JSON written by "
         "benchmarks/calibrate_confidence.py); null: the one shipped, fitted for default.yaml")
+    tracked_confidence_model: Path | None = Field(
+        None, description="the confidence model of a tracked pose not refined by Module IV "
+        "(sequence.refine_tracked false; a rig camera tracked from the rig's pose), which has "
+        "no Monte-Carlo spread; null: the shipped one, fitted without the spread")
     min_confidence: float | None = Field(
         None, ge=0.0, le=1.0, description="a pose whose confidence is below this is not "
         "returned: the query fails with low_confidence, and its record keeps the pose under "

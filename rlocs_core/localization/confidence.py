@@ -8,13 +8,14 @@ confidence near 0.9, about 9 in 10 are right (the script reports the reliability
 scene left out). Its inputs are named (``FEATURE_FUNCTIONS``): the inliers and their share
 of the correspondences, Module IV's Monte-Carlo spread, and the geometric covariance and
 layout of the inliers (``covariance``), lengths taken relative to the inliers' depth so that
-a model fitted on one scene's size transfers to another's.
+a model fitted on one scene's size transfers to another's. A model that names no spread
+(``TRACKED_MODEL``) scores a pose that has none.
 
 The model is data, ``confidence_model.json`` beside this module, written by that script with
 the names of its inputs and what it was fitted on; a recipe may name another
 (``localization.confidence_model``), e.g. one fitted for a learned local feature. A pose
-without a spread (Module IV off) gets no confidence: the spread is what separates a weak
-right pose from a wrong one.
+without the inputs its model names gets no confidence: with Module IV off, the shipped
+model's spread.
 """
 
 from __future__ import annotations
@@ -31,6 +32,9 @@ from rlocs_core.localization.covariance import PoseCovariance
 from rlocs_core.localization.records import Uncertainty
 
 SHIPPED_MODEL = Path(__file__).with_name("confidence_model.json")
+# The same samples fitted without the Monte-Carlo spread: the trust of a sequence's tracked
+# frame, which skips the spread's 24 sub-poses (docs/sequences.md, "Tracked frames' trust").
+TRACKED_MODEL = Path(__file__).with_name("confidence_model_tracked.json")
 # What "right" means for the model: within (metres, degrees) of the truth.
 RIGHT_WITHIN = (0.25, 2.0)
 # What a pose's confidence is computed from: the fields of its queries.json record that
@@ -91,13 +95,16 @@ FEATURE_FUNCTIONS: dict[str, Callable[[Evidence], float]] = {
 _NEEDS_COVARIANCE = {"log_relative_position_spread", "log_relative_position_std",
                      "log_rotation_std_deg", "log_pixel_sigma_px", "image_coverage",
                      "log_depth_ratio"}
+_NEEDS_SPREAD = {"log_position_spread_m", "log_rotation_spread_deg",
+                 "log_relative_position_spread"}
 
 
 def confidence_features(names: tuple[str, ...], evidence: Evidence) -> list[float] | None:
     """The inputs ``names`` of a pose's ``evidence``, in that order; None without inliers,
-    without a spread, or without the covariance a name needs."""
-    if evidence["uncertainty"] is None or evidence["num_inliers"] <= 0 \
-            or evidence["num_correspondences"] <= 0:
+    or without the spread or the covariance a name needs."""
+    if evidence["num_inliers"] <= 0 or evidence["num_correspondences"] <= 0:
+        return None
+    if evidence["uncertainty"] is None and _NEEDS_SPREAD.intersection(names):
         return None
     if evidence.get("covariance") is None and _NEEDS_COVARIANCE.intersection(names):
         return None

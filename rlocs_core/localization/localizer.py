@@ -26,7 +26,7 @@ from rlocs_core.io.intrinsics import QueryIntrinsics
 from rlocs_core.io.sessions import SessionImage, query_intrinsics
 from rlocs_core.localization.candidates import CandidateMatcher, Retriever
 from rlocs_core.localization.coarse import CoarseOutcome, verify_in_order
-from rlocs_core.localization.confidence import ConfidenceModel, pose_evidence
+from rlocs_core.localization.confidence import TRACKED_MODEL, ConfidenceModel, pose_evidence
 from rlocs_core.localization.covariance import pose_covariance
 from rlocs_core.localization.escalation import Escalation, Step
 from rlocs_core.localization.prior import PositionPrior, use_prior
@@ -128,6 +128,8 @@ class Localizer:
         self.escalation = Escalation(scene_map, recipe, self.components, self.retriever,
                                      self.candidate_matcher, self.refiner, registry)
         self.confidence = ConfidenceModel.load(self.settings.confidence_model)
+        self.tracked_confidence = ConfidenceModel.load(
+            self.settings.tracked_confidence_model or TRACKED_MODEL)
         self.learned = self._learned_localizer(recipe, registry)
         self.feature_cache: FeatureCache | None = None
 
@@ -226,11 +228,12 @@ class Localizer:
 
     def track(self, name: str, pixels: np.ndarray, camera: Camera | QueryIntrinsics,
               prediction: Pose, image_path: Path | None = None,
-              radius_px: float | None = None) -> QueryResult:
+              radius_px: float | None = None, refine: bool = False) -> QueryResult:
         """Module IV alone from ``prediction`` (a sequence's predicted pose, so no retrieval
-        and no coarse stage): the guided matches of the map points in view of it, their
-        pose refined and accepted as any other. Without a pose where they hold none.
-        ``radius_px``: the first guided search's radius, else the recipe's."""
+        and no coarse stage): the guided matches of the map points in view of it and their
+        pose, trusted by ``tracked_confidence_model``, which needs no Monte-Carlo spread
+        (``refine``: refined and trusted as any query's pose). Without a pose where they
+        hold none. ``radius_px``: the guided search's radius, else the recipe's."""
         if self.refiner is None:
             raise RecipeError("localization.sequence tracks frames with Module IV: enable "
                               "localization.refinement")
@@ -240,9 +243,16 @@ class Localizer:
             fit = self.refiner.guided_fit(state.query, prediction, 1, radius_px)
         result = QueryResult(name, None, Failure.NO_POSE, seconds=state.clock.seconds,
                              intrinsics=state.intrinsics)
-        if fit is not None:
-            result.failure = None
+        if fit is None:
+            return result
+        result.failure = None
+        if refine:
             self._finish(result, state.query, fit, state.clock)
+            return result
+        # The tracking pass's pose as it is: a pass more at the refinement's radius cost
+        # 0.005-0.008 s a frame and moved the walk's medians by less than their spread.
+        result.coarse_cam_from_world = fit.cam_from_world
+        self._accept(result, state.query, fit, self.tracked_confidence)
         return result
 
     def _extracted(self, state: QueryState) -> QueryState:
@@ -353,6 +363,12 @@ class Localizer:
             result.refinement = outcome.iterations
             result.coarse_uncertainty = outcome.start_uncertainty
             result.uncertainty = outcome.uncertainty
+        self._accept(result, query, fit, self.confidence)
+
+    def _accept(self, result: QueryResult, query: Query, fit: PoseFit,
+                model: ConfidenceModel) -> None:
+        """Return ``fit``'s pose in ``result`` where it has ``min_inliers`` and its
+        confidence by ``model`` clears ``min_confidence``; else say why not."""
         result.estimated_camera = fit.camera
         result.num_correspondences = len(fit.correspondences)
         result.num_inliers = fit.num_inliers
@@ -364,7 +380,7 @@ class Localizer:
         result.covariance = pose_covariance(fit.cam_from_world, result.inliers.pixels,
                                             self.map.points3d[inliers.points],
                                             fit.camera or query.camera)
-        result.confidence = self.confidence.of(pose_evidence(
+        result.confidence = model.of(pose_evidence(
             fit.num_inliers, len(fit.correspondences), result.uncertainty, result.covariance))
         if _held_back(result.confidence, self.settings.min_confidence):
             result.failure, result.rejected_pose = Failure.LOW_CONFIDENCE, fit.cam_from_world

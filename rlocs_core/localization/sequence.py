@@ -2,8 +2,10 @@
 
 The poses of the last two localized frames predict the next one (constant velocity). A
 frame is first tracked from the prediction (``Localizer.track``: Module IV's guided
-matching of the map points in view, no retrieval, no coarse stage) and accepted through
-the same gates and confidence as any pose, and only within ``max_prediction_error_*`` of
+matching of the map points in view, no retrieval, no coarse stage, and no Monte-Carlo
+spread: its confidence is the tracked model's, fitted without it, unless
+``refine_tracked``) and accepted through the same gates as any pose, and only within
+``max_prediction_error_*`` of
 the prediction, with a confidence of ``min_confidence`` or more and ``min_inlier_share``
 of the last localized frame's inliers. Where tracking fails, where there is no prediction
 (fewer than two localized frames within ``max_gap``), and every ``full_every`` frames, the
@@ -80,7 +82,8 @@ class Sequence:
         path = FULL
         if prediction is not None and self._frames_since_full + 1 < self.settings.full_every:
             result = localizer.track(name, pixels, camera, prediction, image_path,
-                                     self.settings.search_radius_px)
+                                     self.settings.search_radius_px,
+                                     self.settings.refine_tracked)
             if self._holds(result, prediction):
                 return self._answer(result, TRACKED, timestamp)
             path = LOST
