@@ -344,8 +344,9 @@ class SequenceSettings(StrictModel):
         "it use localization.refinement.search_radius_px)")
     refine_tracked: bool = Field(
         False, description="refine a tracked pose as any query's, Module IV's Monte-Carlo "
-        "spread included; false: the tracking pass's pose, trusted by confidence_model, "
-        "which needs no spread (the spread was two thirds of a tracked frame's time)")
+        "spread included; false: the tracking pass's pose, trusted by localization."
+        "tracked_confidence_model, which needs no spread (the spread was two thirds of a "
+        "tracked frame's time)")
 
 
 class PriorSettings(StrictModel):
