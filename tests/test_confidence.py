@@ -21,6 +21,7 @@ from rlocs_core.localization.confidence import (
     TRACKED_MODEL,
     ConfidenceModel,
     confidence_features,
+    load_tracked_model,
     pose_evidence,
 )
 from rlocs_core.localization.covariance import PoseCovariance
@@ -90,6 +91,15 @@ def test_a_bad_model_file_names_the_file_and_the_fix(tmp_path):
     with pytest.raises(InputError, match=r"missing\.json"):
         ConfidenceModel.load(tmp_path / "missing.json")
     assert SHIPPED_MODEL.is_file()
+
+
+def test_a_tracked_model_that_reads_a_spread_is_refused_naming_its_key(tmp_path):
+    with pytest.raises(InputError, match=r"tracked_confidence_model .*missing\.json"):
+        load_tracked_model(tmp_path / "missing.json")
+    with pytest.raises(InputError, match=r"tracked_confidence_model .*no Monte-Carlo spread.*"
+                                         r"log_rotation_spread_deg"):
+        load_tracked_model(SHIPPED_MODEL)
+    assert load_tracked_model().features == ConfidenceModel.load(TRACKED_MODEL).features
 
 
 def test_queries_json_has_a_confidence_for_each_returned_pose(small_scene, small_map):

@@ -135,8 +135,10 @@ class ConfidenceModel:
                 "bias": self.bias, "fitted_on": self.fitted_on}
 
     @classmethod
-    def load(cls, path: Path | None = None) -> ConfidenceModel:
-        """The model in ``path`` (None: the one shipped with rlocs)."""
+    def load(cls, path: Path | None = None,
+             key: str = "localization.confidence_model") -> ConfidenceModel:
+        """The model in ``path`` (None: the one shipped with rlocs), named by the recipe's
+        ``key``."""
         path = Path(path) if path is not None else SHIPPED_MODEL
         try:
             data = json.loads(path.read_text())
@@ -148,6 +150,20 @@ class ConfidenceModel:
             return cls(names, tuple(float(w) for w in data["weights"]), float(data["bias"]),
                        dict(data.get("fitted_on", {})))
         except (OSError, ValueError, KeyError, TypeError) as error:
-            raise InputError(f"localization.confidence_model {path}: cannot read a confidence "
+            raise InputError(f"{key} {path}: cannot read a confidence "
                              f"model ({error}); write one with benchmarks/calibrate_confidence.py "
                              "or remove the key to use the shipped model") from None
+
+
+def load_tracked_model(path: Path | None = None) -> ConfidenceModel:
+    """The model of tracked poses (``TRACKED_MODEL`` unless ``path``): a tracked pose has no
+    Monte-Carlo spread, so a model that reads one would leave every tracked frame without a
+    confidence, and so lost."""
+    key = "localization.tracked_confidence_model"
+    model = ConfidenceModel.load(path or TRACKED_MODEL, key)
+    spread = sorted(_NEEDS_SPREAD.intersection(model.features))
+    if spread:
+        raise InputError(f"{key} {path}: a tracked pose has no Monte-Carlo spread, and this "
+                         f"model reads {spread}; fit one without them (benchmarks/"
+                         "calibrate_confidence.py --features) or remove the key")
+    return model

@@ -26,7 +26,11 @@ from rlocs_core.io.intrinsics import QueryIntrinsics
 from rlocs_core.io.sessions import SessionImage, query_intrinsics
 from rlocs_core.localization.candidates import CandidateMatcher, Retriever
 from rlocs_core.localization.coarse import CoarseOutcome, verify_in_order
-from rlocs_core.localization.confidence import TRACKED_MODEL, ConfidenceModel, pose_evidence
+from rlocs_core.localization.confidence import (
+    ConfidenceModel,
+    load_tracked_model,
+    pose_evidence,
+)
 from rlocs_core.localization.covariance import pose_covariance
 from rlocs_core.localization.escalation import Escalation, Step
 from rlocs_core.localization.prior import PositionPrior, use_prior
@@ -128,8 +132,7 @@ class Localizer:
         self.escalation = Escalation(scene_map, recipe, self.components, self.retriever,
                                      self.candidate_matcher, self.refiner, registry)
         self.confidence = ConfidenceModel.load(self.settings.confidence_model)
-        self.tracked_confidence = ConfidenceModel.load(
-            self.settings.tracked_confidence_model or TRACKED_MODEL)
+        self.tracked_confidence = load_tracked_model(self.settings.tracked_confidence_model)
         self.learned = self._learned_localizer(recipe, registry)
         self.feature_cache: FeatureCache | None = None
 
