@@ -130,11 +130,15 @@ def tracked_cost(frames: dict, sequence: dict) -> dict[str, float] | None:
                if path == "tracked"]
     if not tracked:
         return None
-    alone, as_tracked = (float(np.mean([seconds[name] for name in tracked]))
-                         for seconds in (dict(zip(run["names"], run["frame_seconds"], strict=True))
-                                         for run in (frames, sequence)))
+    alone, as_tracked = mean_seconds(frames, tracked), mean_seconds(sequence, tracked)
     return {"frames": len(tracked), "alone_s": alone, "tracked_s": as_tracked,
             "ratio": as_tracked / alone}
+
+
+def mean_seconds(result: dict, names: list[str]) -> float:
+    """The mean of the frames ``names``'s own seconds in one run."""
+    seconds = dict(zip(result["names"], result["frame_seconds"], strict=True))
+    return float(np.mean([seconds[name] for name in names]))
 
 
 def print_result(result: dict) -> None:
